@@ -1,0 +1,138 @@
+"""Files of one run: the recorded time series (Parquet) and the passage summary (JSON).
+
+``out_dir/timeseries.parquet``
+    One row per recorded step. Columns (downward positive, SI):
+    ``t_s``, ``position_m`` (x of the front wheel), for each wheel ``j = 1..n`` (front to
+    rear) ``contact_force_N_w{j}``, ``rail_deflection_m_w{j}``, ``wheel_displacement_m_w{j}``,
+    and for each void ``void_sleeper_displacement_m_s{sleeper}`` (the void's sleeper index;
+    NaN while that sleeper is outside the truncated segment). The schema metadata holds
+    ``tmem_version`` and ``tmem_scenario`` (the resolved scenario as JSON).
+``out_dir/summary.json``
+    Static wheel loads, contact-force extremes and DAF (max contact force / static wheel
+    load, per wheel and overall), contact loss, rail and void-sleeper extremes, divergence,
+    and ``metadata`` (tmem version, resolved scenario, dt, steps, wall time). NaN -> null.
+
+Each file is written to ``name.tmp-<pid>`` in ``out_dir`` and moved into place with
+``os.replace``, so a reader never sees a half-written file.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from . import __version__
+from .results import RunResult
+
+__all__ = ["summarize", "write_run", "TIMESERIES_FILE", "SUMMARY_FILE"]
+
+TIMESERIES_FILE = "timeseries.parquet"
+SUMMARY_FILE = "summary.json"
+
+
+def _jsonable(value: Any) -> Any:
+    """Plain JSON types; NaN and infinities become None (JSON null)."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return [_jsonable(v) for v in value.tolist()]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        value = float(value)
+        return value if math.isfinite(value) else None
+    return value
+
+
+def summarize(result: RunResult, resolved: dict) -> dict:
+    """The summary of one run as a JSON-ready dict (see the module docstring)."""
+    static = np.asarray(result.static_wheel_load, dtype=float)
+    f_max = np.asarray(result.max_contact_force, dtype=float)
+    f_min = np.asarray(result.min_contact_force, dtype=float)
+    daf = f_max / static
+    min_force = float(np.min(f_min))
+    summary = {
+        "static_wheel_load_N": float(static[0]),
+        "static_wheel_load_N_per_wheel": static.tolist(),
+        "max_contact_force_N": float(np.max(f_max)),
+        "max_contact_force_N_per_wheel": f_max.tolist(),
+        "daf": float(np.max(daf)),
+        "daf_per_wheel": daf.tolist(),
+        "min_contact_force_N": min_force,
+        # A NaN minimum (diverged run) is not a proof of contact loss.
+        "contact_lost": bool(min_force <= 0.0),
+        "max_rail_deflection_m": float(result.max_rail_deflection),
+        "max_void_sleeper_displacement_m": (
+            float(result.max_void_sleeper_displacement) if result.scenario.voids else None
+        ),
+        "diverged": bool(result.diverged),
+        "metadata": {
+            "tmem_version": __version__,
+            "scenario": resolved,
+            "dt_s": float(result.dt),
+            "n_steps": int(result.n_steps),
+            "wall_time_s": float(result.wall_time_s),
+        },
+    }
+    return _jsonable(summary)
+
+
+def timeseries_table(result: RunResult, resolved: dict) -> pa.Table:
+    """The recorded series as a pyarrow table (columns in the module docstring)."""
+    columns: dict[str, np.ndarray] = {
+        "t_s": np.asarray(result.t, dtype=float),
+        "position_m": np.asarray(result.position, dtype=float),
+    }
+    n_wheels = np.asarray(result.contact_force).shape[1]
+    for name, series in (
+        ("contact_force_N", result.contact_force),
+        ("rail_deflection_m", result.rail_deflection),
+        ("wheel_displacement_m", result.wheel_displacement),
+    ):
+        series = np.asarray(series, dtype=float)
+        for j in range(n_wheels):
+            columns[f"{name}_w{j + 1}"] = series[:, j]
+    voids = np.asarray(result.void_sleeper_displacement, dtype=float)
+    for k, void in enumerate(result.scenario.voids):
+        columns[f"void_sleeper_displacement_m_s{void.sleeper}"] = voids[:, k]
+    metadata = {
+        "tmem_version": __version__,
+        "tmem_scenario": json.dumps(_jsonable(resolved)),
+    }
+    return pa.table(columns).replace_schema_metadata(metadata)
+
+
+def _replace_atomically(out_dir: Path, name: str, write) -> Path:
+    final = out_dir / name
+    tmp = out_dir / f"{name}.tmp-{os.getpid()}"
+    try:
+        write(tmp)
+        os.replace(tmp, final)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return final
+
+
+def write_run(result: RunResult, out_dir: Path, resolved: dict) -> dict:
+    """Write ``timeseries.parquet`` and ``summary.json`` into ``out_dir`` (created here, so
+    that a run that never gets this far leaves nothing behind); return the summary."""
+    out_dir = Path(out_dir)
+    table = timeseries_table(result, resolved)
+    summary = summarize(result, resolved)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _replace_atomically(out_dir, TIMESERIES_FILE, lambda p: pq.write_table(table, p))
+    text = json.dumps(summary, indent=2, allow_nan=False) + "\n"
+    _replace_atomically(out_dir, SUMMARY_FILE, lambda p: p.write_text(text, encoding="utf-8"))
+    return summary

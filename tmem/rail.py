@@ -1,0 +1,315 @@
+"""Moving-frame finite elements for the Timoshenko rail.
+
+With r = x - V t, the rail equations (Eq. 1a-1b without supports) become
+
+    rho_A (y_tt - 2 V y_rt + V^2 y_rr) - kappa_GA (y_rr - psi_r) = q
+    rho_I (psi_tt - 2 V psi_rt + V^2 psi_rr) - EI psi_rr - kappa_GA (y_r - psi) = 0
+
+Galerkin with the *interdependent interpolation* element (cubic deflection, quadratic
+rotation, both depending on Phi = 12 EI / (kappa_GA h^2)) gives constant matrices: it is free
+of shear locking and exact for static nodal loads (Friedman & Kosmatka 1993).
+
+    M  = int rho_A Ny Ny^T + rho_I Npsi Npsi^T                      mass
+    K  = int EI Npsi' Npsi'^T + kappa_GA (Ny' - Npsi)(Ny' - Npsi)^T   stiffness
+    G  = int rho_A Ny Ny'^T + rho_I Npsi Npsi'^T                     -> damping  -2 V G
+    Kc = int rho_A Ny' Ny'^T + rho_I Npsi' Npsi'^T                   -> stiffness -V^2 Kc
+
+(the convective terms integrated by parts; boundary terms cancel between elements and vanish at
+the fixed ends). A continuous Winkler foundation k_f, c_f adds k_f W + c_f W to K, C and the
+convective part of its damper, -c_f V Wd, to K, with W = int Ny Ny^T, Wd = int Ny Ny'^T.
+
+Global DOFs are node-ordered [y_0, psi_0, y_1, psi_1, ...]; every global matrix is banded with
+half-bandwidth 3 and stored as ``band[p, 3 + q - p] = A[p, q]``, shape (n_dof, 7).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import Rail
+
+HALF_BAND = 3
+BAND = 2 * HALF_BAND + 1
+
+
+def shape_functions(xi: np.ndarray, h: float, phi: float):
+    """Deflection and rotation shape functions of the interdependent interpolation element.
+
+    xi : ndarray, shape (m,), local coordinate in [0, 1]; h [m] element length; phi = 12 EI /
+    (kappa_GA h^2). Returns Ny, dNy/dr, Npsi, dNpsi/dr, each shape (m, 4), for the element
+    DOFs [y1, psi1, y2, psi2].
+    """
+    xi = np.asarray(xi, dtype=float)
+    c = 1.0 / (1.0 + phi)
+    x2, x3 = xi * xi, xi * xi * xi
+    ny = c * np.stack(
+        [
+            2 * x3 - 3 * x2 - phi * xi + 1 + phi,
+            h * (x3 - (2 + phi / 2) * x2 + (1 + phi / 2) * xi),
+            -2 * x3 + 3 * x2 + phi * xi,
+            h * (x3 - (1 - phi / 2) * x2 - (phi / 2) * xi),
+        ],
+        axis=-1,
+    )
+    dny = (c / h) * np.stack(
+        [
+            6 * x2 - 6 * xi - phi,
+            h * (3 * x2 - (4 + phi) * xi + (1 + phi / 2)),
+            -6 * x2 + 6 * xi + phi,
+            h * (3 * x2 - (2 - phi) * xi - phi / 2),
+        ],
+        axis=-1,
+    )
+    npsi = c * np.stack(
+        [
+            (6 / h) * (x2 - xi),
+            3 * x2 - (4 + phi) * xi + 1 + phi,
+            -(6 / h) * (x2 - xi),
+            3 * x2 - (2 - phi) * xi,
+        ],
+        axis=-1,
+    )
+    dnpsi = (c / h) * np.stack(
+        [
+            (6 / h) * (2 * xi - 1),
+            6 * xi - (4 + phi),
+            -(6 / h) * (2 * xi - 1),
+            6 * xi - (2 - phi),
+        ],
+        axis=-1,
+    )
+    return ny, dny, npsi, dnpsi
+
+
+def deflection_shape(xi: float, h: float, phi: float) -> tuple[np.ndarray, np.ndarray]:
+    """Ny and dNy/dr at one point, each shape (4,): how a point force enters the element."""
+    ny, dny, _, _ = shape_functions(np.array([xi]), h, phi)
+    return ny[0], dny[0]
+
+
+@dataclass(frozen=True)
+class ElementMatrices:
+    """4x4 element matrices (see module docstring); all for one element of length ``h``."""
+
+    h: float
+    phi: float
+    M: np.ndarray
+    K: np.ndarray
+    G: np.ndarray
+    Kc: np.ndarray
+    W: np.ndarray
+    Wd: np.ndarray
+    load: np.ndarray  # int Ny, shape (4,): consistent nodal load of a unit distributed load
+
+
+def element_matrices(rail: Rail, h: float) -> ElementMatrices:
+    """Element matrices by 8-point Gauss quadrature (exact: integrands are polynomials of
+    degree <= 6)."""
+    phi = 12.0 * rail.EI / (rail.kappa_GA * h * h)
+    gx, gw = np.polynomial.legendre.leggauss(8)
+    xi = 0.5 * (gx + 1.0)
+    w = 0.5 * h * gw
+    ny, dny, npsi, dnpsi = shape_functions(xi, h, phi)
+
+    def integ(a, b, coef=1.0):
+        return coef * np.einsum("q,qi,qj->ij", w, a, b)
+
+    gam = dny - npsi
+    return ElementMatrices(
+        h=h,
+        phi=phi,
+        M=integ(ny, ny, rail.rho_A) + integ(npsi, npsi, rail.rho_I),
+        K=integ(dnpsi, dnpsi, rail.EI) + integ(gam, gam, rail.kappa_GA),
+        G=integ(ny, dny, rail.rho_A) + integ(npsi, dnpsi, rail.rho_I),
+        Kc=integ(dny, dny, rail.rho_A) + integ(dnpsi, dnpsi, rail.rho_I),
+        W=integ(ny, ny),
+        Wd=integ(ny, dny),
+        load=np.einsum("q,qi->i", w, ny),
+    )
+
+
+def assemble_band(elem: np.ndarray, n_elem: int) -> np.ndarray:
+    """Assemble identical 4x4 element matrices on a uniform mesh into band storage (n_dof, 7)."""
+    n_dof = 2 * (n_elem + 1)
+    band = np.zeros((n_dof, BAND))
+    for e in range(n_elem):
+        d = 2 * e
+        for a in range(4):
+            for b in range(4):
+                band[d + a, HALF_BAND + b - a] += elem[a, b]
+    return band
+
+
+def band_to_dense(band: np.ndarray) -> np.ndarray:
+    n = band.shape[0]
+    a = np.zeros((n, n))
+    for p in range(n):
+        for j in range(BAND):
+            q = p + j - HALF_BAND
+            if 0 <= q < n:
+                a[p, q] = band[p, j]
+    return a
+
+
+def band_matvec(band: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """y = A x for band storage; ``x`` shape (..., n)."""
+    n = band.shape[0]
+    y = np.zeros_like(x)
+    for j in range(BAND):
+        off = j - HALF_BAND
+        lo, hi = max(0, -off), min(n, n - off)
+        y[..., lo:hi] += band[lo:hi, j] * x[..., lo + off : hi + off]
+    return y
+
+
+@dataclass(frozen=True)
+class RailMesh:
+    """Uniform moving mesh of the truncated rail.
+
+    Node k sits at r_k = r_rear + k h. The wheels sit on nodes (``wheel_nodes``). The y-DOFs of
+    the two end nodes are fixed (the truncated rail is clamped in deflection, free in rotation).
+    """
+
+    h: float
+    n_elem: int
+    r_rear: float  # [m], r of node 0 (negative: behind the front wheel)
+    wheel_nodes: tuple[int, ...]
+
+    @property
+    def n_nodes(self) -> int:
+        return self.n_elem + 1
+
+    @property
+    def n_dof(self) -> int:
+        return 2 * self.n_nodes
+
+    @property
+    def r_front(self) -> float:
+        return self.r_rear + self.n_elem * self.h
+
+    @property
+    def fixed_dofs(self) -> tuple[int, int]:
+        return (0, self.n_dof - 2)
+
+    def node_r(self) -> np.ndarray:
+        return self.r_rear + self.h * np.arange(self.n_nodes)
+
+
+def make_mesh(h: float, wheel_offsets: np.ndarray, length_ahead: float, length_behind: float) -> RailMesh:
+    """Mesh from the front wheel (r = 0) ``length_ahead`` forward and from the last wheel
+    ``length_behind`` backward, rounded up to whole elements; wheels on nodes."""
+    n_ahead = int(np.ceil(length_ahead / h - 1e-9))
+    span = float(np.max(wheel_offsets)) if len(wheel_offsets) else 0.0
+    n_span = int(round(span / h))
+    n_behind = int(np.ceil(length_behind / h - 1e-9))
+    n_elem = n_behind + n_span + n_ahead
+    r_rear = -(n_behind + n_span) * h
+    nodes = tuple(int(round((-off - r_rear) / h)) for off in wheel_offsets)
+    return RailMesh(h=h, n_elem=n_elem, r_rear=r_rear, wheel_nodes=nodes)
+
+
+@dataclass(frozen=True)
+class RailBands:
+    """Global band matrices of the moving rail, speed-independent parts (shape (n_dof, 7)).
+
+    For speed V and Winkler coefficients k_f, c_f:
+        C(V) = -2 V G + c_f W,      K(V) = K - V^2 Kc + k_f W - c_f V Wd
+    ``gravity`` [N per (m/s^2)] is the consistent nodal load of the rail weight per unit g.
+    """
+
+    M: np.ndarray
+    K: np.ndarray
+    G: np.ndarray
+    Kc: np.ndarray
+    W: np.ndarray
+    Wd: np.ndarray
+    gravity: np.ndarray  # shape (n_dof,)
+    phi: float
+
+    def damping(self, speed: float, c_f: float = 0.0) -> np.ndarray:
+        return -2.0 * speed * self.G + c_f * self.W
+
+    def stiffness(self, speed: float, k_f: float = 0.0, c_f: float = 0.0) -> np.ndarray:
+        return self.K - speed * speed * self.Kc + k_f * self.W - c_f * speed * self.Wd
+
+
+def rail_bands(rail: Rail, mesh: RailMesh) -> RailBands:
+    em = element_matrices(rail, mesh.h)
+    ne = mesh.n_elem
+    grav = np.zeros(mesh.n_dof)
+    for e in range(ne):
+        grav[2 * e : 2 * e + 4] += rail.rho_A * em.load
+    return RailBands(
+        M=assemble_band(em.M, ne),
+        K=assemble_band(em.K, ne),
+        G=assemble_band(em.G, ne),
+        Kc=assemble_band(em.Kc, ne),
+        W=assemble_band(em.W, ne),
+        Wd=assemble_band(em.Wd, ne),
+        gravity=grav,
+        phi=em.phi,
+    )
+
+
+def apply_fixed(band: np.ndarray, fixed: tuple[int, ...], diag: float = 1.0) -> np.ndarray:
+    """Constrain DOFs: zero their rows and columns, put ``diag`` on the diagonal."""
+    b = band.copy()
+    n = b.shape[0]
+    for p in fixed:
+        b[p, :] = 0.0
+        for j in range(BAND):
+            q = p - (j - HALF_BAND)  # row q has column p at index 3 + p - q
+            if 0 <= q < n:
+                b[q, HALF_BAND + p - q] = 0.0
+        b[p, HALF_BAND] = diag
+    return b
+
+
+def band_lu(band: np.ndarray) -> np.ndarray:
+    """LU factorisation without pivoting of band matrices, batched.
+
+    band : ndarray, shape (..., n, 7). Returns ``lu`` of the same shape: ``lu[p, 0:3]`` are the
+    multipliers L[p, p-3..p-1], ``lu[p, 3]`` is 1 / U[p, p], ``lu[p, 4:7]`` are U[p, p+1..p+3].
+    Without pivoting is safe here: the Newmark effective matrix is a positive definite symmetric
+    part (K + a0 M, dominated by a0 M) plus a skew gyroscopic part.
+    """
+    a = np.array(band, dtype=float, copy=True)
+    n = a.shape[-2]
+    hb = HALF_BAND
+    for k in range(n):
+        piv = a[..., k, hb]
+        inv = 1.0 / piv
+        for i in range(1, hb + 1):
+            p = k + i
+            if p >= n:
+                break
+            # element A[p, k] is at band index hb + k - p = hb - i
+            lik = a[..., p, hb - i] * inv
+            a[..., p, hb - i] = lik
+            for j in range(1, hb + 1):
+                q = k + j
+                if q >= n:
+                    break
+                # A[p, q] -= l_pk * U[k, q]; U[k, q] at a[k, hb + j]; A[p, q] at a[p, hb + q - p]
+                a[..., p, hb + q - p] -= lik * a[..., k, hb + j]
+        a[..., k, hb] = inv
+    return a
+
+
+def band_solve(lu: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve with the factors of ``band_lu``; lu (..., n, 7), rhs (..., n)."""
+    n = lu.shape[-2]
+    hb = HALF_BAND
+    y = np.array(rhs, dtype=float, copy=True)
+    for p in range(n):
+        for i in range(1, hb + 1):
+            if p - i >= 0:
+                y[..., p] -= lu[..., p, hb - i] * y[..., p - i]
+    for p in range(n - 1, -1, -1):
+        for j in range(1, hb + 1):
+            if p + j < n:
+                y[..., p] -= lu[..., p, hb + j] * y[..., p + j]
+        y[..., p] *= lu[..., p, hb]
+    return y

@@ -1,0 +1,752 @@
+"""Scenario files: TOML -> validated :class:`tmem.model.Scenario`.
+
+A scenario file names every quantity with its unit (``pad_stiffness_N_m``, ``speed_kmh``);
+inside tmem everything is SI (see :mod:`tmem.model`). Loading does three things:
+
+1. read the TOML (``tomllib``) and apply ``--set dotted.key=value`` overrides;
+2. check every key against the schema below (unknown keys, types, ranges, keys the chosen
+   ``kind`` does not use) and fill the defaults;
+3. cross-check what no single key can tell: wheels on mesh nodes, voids inside the simulated
+   stretch, a Winkler track below its critical speed, a recording interval shorter than the
+   passage.
+
+Every failure is a :class:`ScenarioError` naming the dotted key, the file and (best effort)
+the line, so that ``tmem run`` can say ``scenarios/x.toml:12: track.pad_stiffness_N_m: must
+be > 0, got -3`` and exit with code 2.
+
+Besides the model, loading returns the *resolved* scenario: the same key names as the file,
+every default filled in, the speed given as both ``speed_kmh`` and ``speed_mps`` and the
+rail's derived shear rigidity and rotary inertia written out. Outputs record it, so a result
+says exactly what was simulated.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import math
+import re
+import tomllib
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from .model import Contact, Irregularity, Numerics, Rail, Scenario, Track, Vehicle, Void
+
+__all__ = ["ScenarioError", "load_scenario", "scenario_from_dict"]
+
+OVERRIDE_SOURCE = "--set"
+_REQUIRED = object()
+
+
+class ScenarioError(Exception):
+    """An invalid scenario. ``key`` is dotted (``track.rail.EI_Nm2``, ``voids[1].sleeper``),
+    ``file`` the scenario path (or ``"--set"`` for a command-line override) and ``line`` the
+    1-based line in that file, when it could be found."""
+
+    def __init__(self, key: str, message: str, file: str = "<dict>", line: int | None = None):
+        super().__init__(message)
+        self.key = key
+        self.message = message
+        self.file = file
+        self.line = line
+
+    def __str__(self) -> str:
+        where = self.file if self.line is None else f"{self.file}:{self.line}"
+        return f"{where}: {self.key}: {self.message}"
+
+
+# ---------------------------------------------------------------------------------------
+# Schema: the keys each table may hold. Kinds select subsets (see the readers below).
+
+_TRACK_KINDS = ("ballasted", "sleeper_spring", "winkler")
+_VEHICLE_KINDS = ("ten_dof", "wheel", "load")
+_CONTACT_KINDS = ("hertz", "linear")
+_IRREGULARITY_KINDS = ("none", "sine")
+_MASS_READINGS = ("as_is", "half")
+
+# scenario key -> Track field; (k1 c1 m_s k2 c2 m_b k3 c3 k_bs c_bs) of Eq. 1a-1d
+_TRACK_FIELDS = {
+    "pad_stiffness_N_m": "k1",
+    "pad_damping_Ns_m": "c1",
+    "sleeper_mass_kg": "m_s",
+    "ballast_stiffness_N_m": "k2",
+    "ballast_damping_Ns_m": "c2",
+    "ballast_mass_kg": "m_b",
+    "subgrade_stiffness_N_m": "k3",
+    "subgrade_damping_Ns_m": "c3",
+    "ballast_shear_stiffness_N_m": "k_bs",
+    "ballast_shear_damping_Ns_m": "c_bs",
+    "winkler_stiffness_N_m2": "winkler_k",
+    "winkler_damping_Ns_m2": "winkler_c",
+}
+_TRACK_KEYS_BY_KIND = {
+    "ballasted": [
+        "pad_stiffness_N_m", "pad_damping_Ns_m", "sleeper_mass_kg",
+        "ballast_stiffness_N_m", "ballast_damping_Ns_m", "ballast_mass_kg",
+        "subgrade_stiffness_N_m", "subgrade_damping_Ns_m",
+        "ballast_shear_stiffness_N_m", "ballast_shear_damping_Ns_m",
+    ],
+    "sleeper_spring": [
+        "pad_stiffness_N_m", "pad_damping_Ns_m", "sleeper_mass_kg",
+        "ballast_stiffness_N_m", "ballast_damping_Ns_m",
+    ],
+    "winkler": ["winkler_stiffness_N_m2", "winkler_damping_Ns_m2"],
+}
+_TRACK_COMMON = ["kind", "sleeper_spacing_m", "self_weight", "rail"]
+_RAIL_KEYS = [
+    "mass_per_length_kg_m", "EI_Nm2", "shear_coefficient", "shear_rigidity_N",
+    "rotary_inertia_kg_m", "youngs_modulus_Pa", "poisson_ratio", "density_kg_m3",
+]
+
+# scenario key -> Vehicle field
+_VEHICLE_FIELDS = {
+    "car_mass_kg": "m_c",
+    "car_pitch_inertia_kgm2": "I_c",
+    "bogie_mass_kg": "m_bogie",
+    "bogie_pitch_inertia_kgm2": "I_bogie",
+    "wheelset_mass_kg": "m_w",
+    "primary_stiffness_N_m": "k_p",
+    "primary_damping_Ns_m": "c_p",
+    "secondary_stiffness_N_m": "k_s",
+    "secondary_damping_Ns_m": "c_s",
+    "half_bogie_spacing_m": "l1",
+    "half_wheelbase_m": "l2",
+    "static_load_N": "static_load",
+    "sprung_mass_kg": "sprung_mass",
+}
+_VEHICLE_KEYS_BY_KIND = {
+    "ten_dof": [
+        "car_mass_kg", "car_pitch_inertia_kgm2", "bogie_mass_kg", "bogie_pitch_inertia_kgm2",
+        "wheelset_mass_kg", "primary_stiffness_N_m", "primary_damping_Ns_m",
+        "secondary_stiffness_N_m", "secondary_damping_Ns_m", "half_bogie_spacing_m",
+        "half_wheelbase_m", "mass_reading",
+    ],
+    "wheel": [
+        "wheelset_mass_kg", "static_load_N", "sprung_mass_kg",
+        "primary_stiffness_N_m", "primary_damping_Ns_m",
+    ],
+    "load": ["static_load_N"],
+}
+_ALL_VEHICLE_KEYS = ["kind"] + sorted({k for ks in _VEHICLE_KEYS_BY_KIND.values() for k in ks})
+
+_CONTACT_KEYS = ["kind", "hertz_constant_m_N23", "stiffness_N_m"]
+_IRREGULARITY_KEYS = ["kind", "amplitude_m", "wavelength_m"]
+_VOID_KEYS = ["sleeper", "loss", "gap_m"]
+
+# scenario key -> (Numerics field, default)
+_NUMERICS_FIELDS = {
+    "dt_s": ("dt", 2.0e-5),
+    "element_length_m": ("element_length", 0.25),
+    "length_ahead_m": ("length_ahead", 15.0),
+    "length_behind_m": ("length_behind", 15.0),
+    "run_in_m": ("run_in", 15.0),
+    "start_m": ("start", -5.0),
+    "passage_m": ("passage", 30.0),
+    "record_every": ("record_every", 1),
+    "newmark_gamma": ("newmark_gamma", 0.5),
+    "newmark_beta": ("newmark_beta", 0.25),
+}
+
+_TOP_KEYS = [
+    "name", "speed_kmh", "speed_mps", "track", "vehicle", "contact", "irregularity",
+    "voids", "numerics",
+]
+
+# ---------------------------------------------------------------------------------------
+# Checks on single values
+
+
+def _positive(v: float) -> str | None:
+    return None if v > 0 else f"must be > 0, got {v:g}"
+
+
+def _non_negative(v: float) -> str | None:
+    return None if v >= 0 else f"must be >= 0, got {v:g}"
+
+
+def _unit_interval(v: float) -> str | None:
+    return None if 0.0 <= v <= 1.0 else f"must be in [0, 1], got {v:g}"
+
+
+def _any(v: float) -> str | None:
+    return None
+
+
+def _type_name(value: Any) -> str:
+    if isinstance(value, bool):
+        return "boolean"
+    if isinstance(value, str):
+        return "string"
+    if isinstance(value, int):
+        return "integer"
+    if isinstance(value, float):
+        return "float"
+    if isinstance(value, dict):
+        return "table"
+    if isinstance(value, list):
+        return "array"
+    return type(value).__name__
+
+
+class _Table:
+    """Reads one TOML table: :meth:`known` rejects unknown keys, typed getters check and
+    record each value (``resolved``, defaults included), :meth:`finish` rejects the keys
+    that the chosen kind does not use."""
+
+    def __init__(self, data: Any, path: str, fail: Callable[[str, str], ScenarioError]):
+        self.path = path
+        self.fail = fail
+        if data is None:
+            data = {}
+        if not isinstance(data, dict):
+            raise fail(path, f"expected a table, got {_type_name(data)}")
+        self.data = data
+        self.read: set[str] = set()
+        self.resolved: dict[str, Any] = {}
+
+    def key(self, name: str) -> str:
+        return f"{self.path}.{name}" if self.path else name
+
+    def _get(self, name: str, default: Any) -> Any:
+        self.read.add(name)
+        if name in self.data:
+            return self.data[name]
+        if default is _REQUIRED:
+            raise self.fail(self.key(name), "required key is missing")
+        return default
+
+    def number(self, name: str, default: Any = _REQUIRED, check=_positive) -> float:
+        value = self._get(name, default)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.fail(self.key(name), f"expected a number, got {_type_name(value)} {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise self.fail(self.key(name), f"must be finite, got {value}")
+        problem = check(value)
+        if problem:
+            raise self.fail(self.key(name), problem)
+        self.resolved[name] = value
+        return value
+
+    def integer(self, name: str, default: Any = _REQUIRED, minimum: int | None = None) -> int:
+        value = self._get(name, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.fail(self.key(name), f"expected an integer, got {_type_name(value)} {value!r}")
+        if minimum is not None and value < minimum:
+            raise self.fail(self.key(name), f"must be >= {minimum}, got {value}")
+        self.resolved[name] = value
+        return value
+
+    def boolean(self, name: str, default: Any = _REQUIRED) -> bool:
+        value = self._get(name, default)
+        if not isinstance(value, bool):
+            raise self.fail(self.key(name), f"expected a boolean (true/false), got {_type_name(value)} {value!r}")
+        self.resolved[name] = value
+        return value
+
+    def string(self, name: str, default: Any = _REQUIRED) -> str:
+        value = self._get(name, default)
+        if not isinstance(value, str):
+            raise self.fail(self.key(name), f"expected a string, got {_type_name(value)} {value!r}")
+        self.resolved[name] = value
+        return value
+
+    def choice(self, name: str, options: Sequence[str], default: Any = _REQUIRED) -> str:
+        value = self.string(name, default)
+        if value not in options:
+            listed = ", ".join(f'"{o}"' for o in options)
+            raise self.fail(self.key(name), f'must be one of {listed}, got "{value}"' + _suggest(value, options))
+        return value
+
+    def known(self, all_keys: Sequence[str]) -> None:
+        """Fail on the first unknown key (before reading, so that a misspelt key is
+        reported as such rather than as its correct spelling missing)."""
+        for name in self.data:
+            if name not in all_keys:
+                raise self.fail(self.key(name), "unknown key" + _suggest(name, all_keys, self.path))
+
+    def finish(self, unused_by: str) -> None:
+        """Fail on the first key (in file order) that was not read: after :meth:`known`, a
+        key of the schema that the chosen kind does not use (``unused_by`` names the kind)."""
+        for name in self.data:
+            if name not in self.read:
+                raise self.fail(self.key(name), f"not used by {unused_by}")
+
+
+def _suggest(name: str, options: Sequence[str], path: str = "") -> str:
+    match = difflib.get_close_matches(name, list(options), n=1, cutoff=0.6)
+    if not match:
+        return ""
+    full = f"{path}.{match[0]}" if path else match[0]
+    return f" (did you mean {full}?)"
+
+
+# ---------------------------------------------------------------------------------------
+# Tables
+
+
+def _read_rail(table: _Table) -> tuple[Rail, dict]:
+    table.known(_RAIL_KEYS)
+    rho_A = table.number("mass_per_length_kg_m")
+    EI = table.number("EI_Nm2")
+    kappa = table.number("shear_coefficient")
+    E = table.number("youngs_modulus_Pa", 2.1e11)
+    nu = table.number("poisson_ratio", 0.3, lambda v: None if -1.0 < v < 0.5 else f"must be in (-1, 0.5), got {v:g}")
+    rho = table.number("density_kg_m3", 7850.0)
+    # Only rho*A and E*I are given in the paper (SPEC "Known slips"): the cross-section
+    # follows from steel's E and rho, the shear modulus from nu.
+    area = rho_A / rho  # [m^2]
+    inertia = EI / E  # second moment of area [m^4]
+    G = E / (2.0 * (1.0 + nu))  # shear modulus [Pa]
+    GA = table.number("shear_rigidity_N", G * area)  # [N], G*A unless given
+    rho_I = table.number("rotary_inertia_kg_m", rho * inertia)  # [kg m], rho*I unless given
+    resolved = {
+        "mass_per_length_kg_m": rho_A,
+        "EI_Nm2": EI,
+        "shear_coefficient": kappa,
+        "shear_rigidity_N": GA,
+        "rotary_inertia_kg_m": rho_I,
+        "youngs_modulus_Pa": E,
+        "poisson_ratio": nu,
+        "density_kg_m3": rho,
+    }
+    return Rail(rho_A=rho_A, EI=EI, kappa_GA=kappa * GA, rho_I=rho_I), resolved
+
+
+def _read_track(table: _Table) -> tuple[Track, dict]:
+    all_keys = _TRACK_COMMON + list(_TRACK_FIELDS) + ["tensionless_ballast"]
+    table.known(all_keys)
+    kind = table.choice("kind", _TRACK_KINDS)
+    spacing = table.number("sleeper_spacing_m", 0.6)
+    values: dict[str, float] = {}
+    for name in _TRACK_KEYS_BY_KIND[kind]:
+        if name == "winkler_damping_Ns_m2":
+            values[name] = table.number(name, 0.0, _non_negative)
+        elif name == "ballast_shear_stiffness_N_m" or "damping" in name:  # may be zero
+            values[name] = table.number(name, check=_non_negative)
+        else:
+            values[name] = table.number(name)
+    tensionless = False
+    if kind != "winkler":
+        tensionless = table.boolean("tensionless_ballast", False)
+    self_weight = table.boolean("self_weight", False)
+
+    if "rail" not in table.data:
+        raise table.fail(table.key("rail"), "required table [track.rail] is missing")
+    rail_table = _Table(table.data["rail"], table.key("rail"), table.fail)
+    rail, rail_resolved = _read_rail(rail_table)
+
+    used = _TRACK_COMMON + _TRACK_KEYS_BY_KIND[kind] + ([] if kind == "winkler" else ["tensionless_ballast"])
+    table.read.update(used)
+    table.finish(f'track kind "{kind}"')
+
+    track = Track(
+        kind=kind,
+        rail=rail,
+        sleeper_spacing=spacing,
+        tensionless_ballast=tensionless,
+        self_weight=self_weight,
+        **{_TRACK_FIELDS[name]: v for name, v in values.items()},
+    )
+    resolved = dict(table.resolved)
+    resolved["rail"] = rail_resolved
+    return track, resolved
+
+
+def _read_vehicle(table: _Table) -> tuple[Vehicle, dict]:
+    table.known(_ALL_VEHICLE_KEYS)
+    kind = table.choice("kind", _VEHICLE_KINDS)
+    fields: dict[str, Any] = {}
+    if kind == "ten_dof":
+        for name in _VEHICLE_KEYS_BY_KIND["ten_dof"]:
+            if name == "mass_reading":
+                # The vehicle module applies the "half" reading (tmem.model.Vehicle docstring).
+                fields["mass_reading"] = table.choice(name, _MASS_READINGS, "as_is")
+            elif "damping" in name:
+                fields[_VEHICLE_FIELDS[name]] = table.number(name, check=_non_negative)
+            else:
+                fields[_VEHICLE_FIELDS[name]] = table.number(name)
+        unused_by = 'vehicle kind "ten_dof"'
+    elif kind == "wheel":
+        fields["m_w"] = table.number("wheelset_mass_kg")
+        fields["static_load"] = table.number("static_load_N")
+        fields["sprung_mass"] = table.number("sprung_mass_kg", 0.0, _non_negative)
+        if fields["sprung_mass"] > 0:
+            fields["k_p"] = table.number("primary_stiffness_N_m")
+            fields["c_p"] = table.number("primary_damping_Ns_m", check=_non_negative)
+            unused_by = 'vehicle kind "wheel"'
+        else:
+            unused_by = 'vehicle kind "wheel" without a sprung mass (sprung_mass_kg = 0)'
+    else:
+        fields["static_load"] = table.number("static_load_N")
+        unused_by = 'vehicle kind "load"'
+    table.finish(unused_by)
+    return Vehicle(kind=kind, **fields), dict(table.resolved)
+
+
+def _read_contact(table: _Table) -> tuple[Contact, dict]:
+    table.known(_CONTACT_KEYS)
+    kind = table.choice("kind", _CONTACT_KINDS, "hertz")
+    G = table.number("hertz_constant_m_N23", 4.27e-8)
+    k_H = table.number("stiffness_N_m", 1.4e9)
+    return Contact(kind=kind, G=G, k_H=k_H), dict(table.resolved)
+
+
+def _read_irregularity(table: _Table) -> tuple[Irregularity, dict]:
+    table.known(_IRREGULARITY_KEYS)
+    kind = table.choice("kind", _IRREGULARITY_KINDS, "none")
+    if kind == "sine":
+        amplitude = table.number("amplitude_m")
+        wavelength = table.number("wavelength_m")
+        return Irregularity(kind, amplitude, wavelength), dict(table.resolved)
+    table.finish('irregularity kind "none"')
+    return Irregularity(kind), dict(table.resolved)
+
+
+def _read_voids(data: Any, fail) -> tuple[tuple[Void, ...], list[dict]]:
+    if data is None:
+        return (), []
+    if not isinstance(data, list):
+        raise fail("voids", f"expected an array of tables ([[voids]]), got {_type_name(data)}")
+    voids: list[Void] = []
+    resolved: list[dict] = []
+    seen: dict[int, int] = {}
+    for k, entry in enumerate(data):
+        table = _Table(entry, f"voids[{k}]", fail)
+        table.known(_VOID_KEYS)
+        sleeper = table.integer("sleeper")
+        loss = table.number("loss", 1.0, _unit_interval)
+        gap = table.number("gap_m", 0.0, _non_negative)
+        if sleeper in seen:
+            raise fail(table.key("sleeper"), f"sleeper {sleeper} already has a void (voids[{seen[sleeper]}])")
+        seen[sleeper] = k
+        voids.append(Void(sleeper=sleeper, loss=loss, gap=gap))
+        resolved.append(dict(table.resolved))
+    return tuple(voids), resolved
+
+
+def _read_numerics(table: _Table) -> tuple[Numerics, dict]:
+    table.known(list(_NUMERICS_FIELDS))
+    fields: dict[str, Any] = {}
+    for name, (field_name, default) in _NUMERICS_FIELDS.items():
+        if name == "record_every":
+            fields[field_name] = table.integer(name, default, minimum=1)
+        elif name == "run_in_m":
+            fields[field_name] = table.number(name, default, _non_negative)
+        elif name == "start_m":
+            fields[field_name] = table.number(name, default, _any)
+        else:
+            fields[field_name] = table.number(name, default)
+    return Numerics(**fields), dict(table.resolved)
+
+
+# ---------------------------------------------------------------------------------------
+# Cross-checks
+
+
+def _wheel_offsets(vehicle: Vehicle) -> list[float]:
+    """Distances [m] of the wheels behind the front wheel (tmem.model conventions)."""
+    if vehicle.kind == "ten_dof":
+        l1, l2 = vehicle.l1, vehicle.l2
+        return [2 * l2, 2 * l1, 2 * l1 + 2 * l2]
+    return []
+
+
+def _cross_check(sc: Scenario, speed_key: str, fail) -> None:
+    num = sc.numerics
+    h = num.element_length
+
+    # The moving mesh has a node at every wheel, so every offset is a whole number of elements.
+    for offset in _wheel_offsets(sc.vehicle):
+        n = offset / h
+        if abs(n - round(n)) > 1e-9 * max(1.0, abs(n)):
+            raise fail(
+                "numerics.element_length_m",
+                f"{h:g} m does not divide the wheel offset {offset:g} m "
+                "(2*half_wheelbase_m, 2*half_bogie_spacing_m and their sum must be whole "
+                "numbers of elements: every wheel sits on a node)",
+            )
+
+    if sc.voids and not sc.track.has_sleepers:
+        raise fail("voids", 'voids need sleepers: not allowed on track kind "winkler"')
+
+    wheelbase = sum(_wheel_offsets(sc.vehicle)[-1:])  # front to last wheel [m]
+    # The run starts from static equilibrium on fully supported track at x = start - run_in,
+    # so every void must still be ahead of the truncated segment then; the front wheel must
+    # meet it after recording begins and the last wheel must pass it before recording ends.
+    segment_front = num.start - num.run_in + num.length_ahead
+    last_start = num.start + num.passage - wheelbase
+    for k, void in enumerate(sc.voids):
+        x = void.sleeper * sc.track.sleeper_spacing
+        key = f"voids[{k}].sleeper"
+        if not x > segment_front:
+            raise fail(
+                key,
+                f"void at x = {x:g} m is not ahead of the truncated segment when the run starts "
+                f"(its front is at start_m - run_in_m + length_ahead_m = {segment_front:g} m): "
+                "increase numerics.run_in_m or decrease numerics.start_m",
+            )
+        if x < num.start:
+            raise fail(
+                key,
+                f"void at x = {x:g} m is behind the front wheel when recording starts "
+                f"(start_m = {num.start:g} m): decrease numerics.start_m (and lengthen "
+                "numerics.passage_m to match)",
+            )
+        if x > last_start:
+            raise fail(
+                key,
+                f"void at x = {x:g} m is not crossed by every wheel while recording (the last "
+                f"wheel reaches start_m + passage_m - wheelbase = {last_start:g} m): increase "
+                "numerics.passage_m",
+            )
+
+    if sc.track.kind == "winkler" and sc.track.winkler_c == 0.0:
+        from .winkler import critical_speed
+
+        v_cr = critical_speed(sc.track.rail, sc.track.winkler_k)
+        if sc.speed >= v_cr:
+            shown = f"{v_cr * 3.6:.6g} km/h" if speed_key == "speed_kmh" else f"{v_cr:.6g} m/s"
+            raise fail(
+                speed_key,
+                f"at or above the critical speed {shown} of an undamped Winkler track there is "
+                "no steady state: lower the speed or set track.winkler_damping_Ns_m2 > 0",
+            )
+
+    n_passage = num.passage / (sc.speed * num.dt)  # steps in the recorded passage
+    if not num.record_every < n_passage:
+        raise fail(
+            "numerics.record_every",
+            f"{num.record_every} is not below the {n_passage:.6g} steps of the passage "
+            "(passage_m / (speed * dt_s)): nothing would be recorded",
+        )
+
+
+# ---------------------------------------------------------------------------------------
+# Entry points
+
+
+def _build(data: dict, default_name: str, fail) -> tuple[Scenario, dict]:
+    top = _Table(data, "", fail)
+    top.known(_TOP_KEYS)
+    name = top.string("name", default_name)
+
+    has_kmh, has_mps = "speed_kmh" in data, "speed_mps" in data
+    if has_kmh and has_mps:
+        raise fail("speed_mps", "give exactly one of speed_kmh and speed_mps, not both")
+    if not (has_kmh or has_mps):
+        raise fail("speed_kmh", "required key is missing (give speed_kmh or speed_mps)")
+    speed_key = "speed_kmh" if has_kmh else "speed_mps"
+    speed_value = top.number(speed_key)
+    speed = speed_value / 3.6 if has_kmh else speed_value  # [m/s]
+
+    for section in ("track", "vehicle"):
+        if section not in data:
+            raise fail(section, f"required table [{section}] is missing")
+    track, track_r = _read_track(_Table(data["track"], "track", fail))
+    vehicle, vehicle_r = _read_vehicle(_Table(data["vehicle"], "vehicle", fail))
+    # [contact] is validated for every vehicle; a moving "load" simply has no contact law.
+    contact, contact_r = _read_contact(_Table(data.get("contact"), "contact", fail))
+    irregularity, irregularity_r = _read_irregularity(_Table(data.get("irregularity"), "irregularity", fail))
+    voids, voids_r = _read_voids(data.get("voids"), fail)
+    numerics, numerics_r = _read_numerics(_Table(data.get("numerics"), "numerics", fail))
+
+    scenario = Scenario(
+        name=name,
+        speed=speed,
+        track=track,
+        vehicle=vehicle,
+        contact=contact,
+        irregularity=irregularity,
+        voids=voids,
+        numerics=numerics,
+    )
+    _cross_check(scenario, speed_key, fail)
+    resolved = {
+        "name": name,
+        "speed_kmh": speed * 3.6,
+        "speed_mps": speed,
+        "track": track_r,
+        "vehicle": vehicle_r,
+        "contact": contact_r,
+        "irregularity": irregularity_r,
+        "voids": voids_r,
+        "numerics": numerics_r,
+    }
+    return scenario, resolved
+
+
+def _default_name(source: str) -> str:
+    return "scenario" if source.startswith("<") else Path(source).stem
+
+
+def scenario_from_dict(data: dict, source: str = "<dict>") -> tuple[Scenario, dict]:
+    """Validate a scenario given as a dict of the file's structure (what ``tomllib`` returns).
+
+    Returns the model and the resolved dict (defaults filled, speed in both units, derived
+    rail constants). Raises :class:`ScenarioError` with ``file = source`` and no line.
+    """
+
+    def fail(key: str, message: str) -> ScenarioError:
+        return ScenarioError(key, message, source, None)
+
+    return _build(copy.deepcopy(data), _default_name(source), fail)
+
+
+def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> tuple[Scenario, dict]:
+    """Load a scenario file, apply ``--set`` overrides (``"dotted.key=value"``, the value read
+    as a TOML value, else as a bare string) and validate the result.
+
+    Returns the model and the resolved dict. Raises :class:`ScenarioError`: for a key that came
+    from an override ``file`` is ``"--set"``; otherwise the path and, best effort, the line.
+    """
+    path = Path(path)
+    source = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        reason = getattr(exc, "strerror", None) or exc
+        raise ScenarioError("<file>", f"cannot read scenario file: {reason}", source) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        match = re.search(r"line (\d+)", str(exc))
+        raise ScenarioError("<toml>", f"invalid TOML: {exc}", source, int(match.group(1)) if match else None) from None
+
+    overridden: list[str] = []
+    for item in overrides:
+        overridden.append(_apply_override(data, item))
+    lines = _key_lines(text)
+
+    def fail(key: str, message: str) -> ScenarioError:
+        if any(_covers(o, key) for o in overridden):
+            return ScenarioError(key, message, OVERRIDE_SOURCE, None)
+        return ScenarioError(key, message, source, _find_line(lines, key))
+
+    return _build(data, path.stem, fail)
+
+
+# ---------------------------------------------------------------------------------------
+# Overrides
+
+_PART = re.compile(r"^([A-Za-z0-9_\-]+)(?:\[(\d+)\])?$")
+
+
+def _split_key(key: str) -> list[tuple[str, int | None]]:
+    parts = []
+    for part in key.split("."):
+        m = _PART.match(part.strip())
+        if not m:
+            raise ScenarioError(key, "malformed key (expected dotted.key or voids[k].key)", OVERRIDE_SOURCE)
+        parts.append((m.group(1), None if m.group(2) is None else int(m.group(2))))
+    return parts
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        return tomllib.loads("v = " + text)["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _apply_override(data: dict, item: str) -> str:
+    """Set ``data[dotted.key] = value`` in place; return the dotted key that now holds
+    override data (the outermost table the override had to create, else the key itself)."""
+    key, sep, raw = item.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ScenarioError(item, 'expected --set dotted.key=value (e.g. "speed_kmh=300")', OVERRIDE_SOURCE)
+    parts = _split_key(key)
+    value = _parse_value(raw.strip())
+
+    node: Any = data
+    walked: list[str] = []
+    created: str | None = None
+    for i, (name, index) in enumerate(parts):
+        last = i == len(parts) - 1
+        walked.append(name)
+        if not isinstance(node, dict):
+            raise ScenarioError(".".join(walked[:-1]), "is not a table: cannot set a key inside it", OVERRIDE_SOURCE)
+        if index is None:
+            if last:
+                node[name] = value
+            else:
+                if name not in node:
+                    node[name] = {}
+                    created = created or ".".join(walked)
+                node = node[name]
+            continue
+        array = node.get(name)
+        label = f"{name}[{index}]"
+        walked[-1] = label
+        if not isinstance(array, list) or index >= len(array):
+            have = len(array) if isinstance(array, list) else 0
+            raise ScenarioError(".".join(walked), f"no such entry ({name} has {have})", OVERRIDE_SOURCE)
+        if last:
+            array[index] = value
+        else:
+            node = array[index]
+
+    # The speed is given in exactly one unit: overriding one replaces the other.
+    if key == "speed_kmh":
+        data.pop("speed_mps", None)
+    elif key == "speed_mps":
+        data.pop("speed_kmh", None)
+    return created or ".".join(walked)
+
+
+def _covers(override: str, key: str) -> bool:
+    """Whether an error on ``key`` stems from the overridden ``override`` key."""
+    return key == override or key.startswith(override + ".") or key.startswith(override + "[")
+
+
+# ---------------------------------------------------------------------------------------
+# Line numbers (best effort: table headers and key names; no multi-line values)
+
+_ARRAY_HEADER = re.compile(r"^\s*\[\[\s*([^\]]+?)\s*\]\]")
+_HEADER = re.compile(r"^\s*\[\s*([^\]\[]+?)\s*\]")
+_ASSIGN = re.compile(r"^\s*([A-Za-z0-9_\-.\"' ]+?)\s*=")
+
+
+def _clean(dotted: str) -> str:
+    return ".".join(p.strip().strip("\"'") for p in dotted.split("."))
+
+
+def _key_lines(text: str) -> dict[str, int]:
+    lines: dict[str, int] = {}
+    table = ""
+    array_counts: dict[str, int] = {}
+    for number, line in enumerate(text.splitlines(), start=1):
+        if m := _ARRAY_HEADER.match(line):
+            name = _clean(m.group(1))
+            k = array_counts.get(name, 0)
+            array_counts[name] = k + 1
+            table = f"{name}[{k}]"
+            lines.setdefault(name, number)
+        elif m := _HEADER.match(line):
+            table = _clean(m.group(1))
+        elif m := _ASSIGN.match(line):
+            key = _clean(m.group(1))
+            key = f"{table}.{key}" if table else key
+            lines.setdefault(key, number)
+            continue
+        else:
+            continue
+        lines.setdefault(table, number)
+    return lines
+
+
+def _find_line(lines: dict[str, int], key: str) -> int | None:
+    """The line of ``key``, else of the nearest enclosing table that appears in the file."""
+    candidate = key
+    while candidate:
+        if candidate in lines:
+            return lines[candidate]
+        if candidate.endswith("]"):
+            candidate = candidate[: candidate.rindex("[")]
+        elif "." in candidate:
+            candidate = candidate.rsplit(".", 1)[0]
+        else:
+            break
+    return None

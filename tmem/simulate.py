@@ -1,0 +1,230 @@
+"""One entry point: ``run_batch(scenarios)`` simulates many instances in Taichi batches.
+
+Instances are grouped by structure (mesh, rail section, vehicle layout); each group is one
+batch whose instances differ in speed, voids and parameters. Results do not depend on how
+instances are grouped or on the thread count: no arithmetic mixes instances.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from .instance import Instance, build_instance, effective_factor, newmark_constants
+from .model import GRAVITY, Scenario
+from .results import RunResult
+from .track import slot_of
+
+_ENGINES: dict = {}
+
+
+def _engine(shape):
+    from .engine import BatchEngine
+
+    if shape not in _ENGINES:
+        _ENGINES[shape] = BatchEngine(*shape)
+    return _ENGINES[shape]
+
+
+def _structure_key(inst: Instance):
+    return (inst.mesh, inst.scenario.track.rail, inst.n_slots, inst.vehicle.n_upper,
+            tuple(inst.vehicle.wheel_offsets), inst.vehicle.prescribed)
+
+
+def run(scenario: Scenario) -> RunResult:
+    """Simulate one instance (a batch of one)."""
+    return run_batch([scenario])[0]
+
+
+def run_batch(scenarios: Sequence[Scenario], progress: Callable[[int, int], None] | None = None,
+              chunk_steps: int = 4096, batch_size: int | None = None) -> list[RunResult]:
+    """Simulate every scenario; returns results in input order.
+
+    progress(done, total) is called between kernel chunks with instance-steps done/total.
+    ``batch_size`` caps the instances per kernel batch (default: all of a group at once).
+    """
+    insts = [build_instance(sc) for sc in scenarios]
+    groups: dict = {}
+    for k, inst in enumerate(insts):
+        groups.setdefault(_structure_key(inst), []).append(k)
+    total = sum(i.n_total for i in insts)
+    done = [0]
+    out: list[RunResult | None] = [None] * len(insts)
+    for idx in groups.values():
+        bs = batch_size or len(idx)
+        for c in range(0, len(idx), bs):
+            part = idx[c : c + bs]
+            res = _run_group([insts[k] for k in part], progress, chunk_steps, done, total)
+            for k, r in zip(part, res):
+                out[k] = r
+    return out  # type: ignore[return-value]
+
+
+def _pack(inst: Instance) -> tuple[dict, dict]:
+    from .engine import CONTACT_HERTZ, CONTACT_LINEAR, CONTACT_PRESCRIBED
+
+    sc, tr, num = inst.scenario, inst.scenario.track, inst.scenario.numerics
+    c = newmark_constants(num.dt, num.newmark_gamma, num.newmark_beta)
+    sw = 1.0 if tr.self_weight else 0.0
+    ballasted = tr.kind == "ballasted"
+    irr = sc.irregularity
+    par = dict(
+        dt=num.dt, V=inst.speed, h=inst.mesh.h, phi=inst.bands.phi, r_rear=inst.mesh.r_rear,
+        r_front=inst.mesh.r_front, Ls=tr.sleeper_spacing, k1=tr.k1, c1=tr.c1, k2=tr.k2, c2=tr.c2,
+        k3=tr.k3 if ballasted else 0.0, c3=tr.c3 if ballasted else 0.0,
+        kbs=tr.k_bs if ballasted else 0.0, cbs=tr.c_bs if ballasted else 0.0,
+        ms_inv=1.0 / tr.m_s if tr.has_sleepers else 0.0,
+        mb_inv=1.0 / tr.m_b if ballasted else 0.0,
+        gs=sw * tr.m_s * GRAVITY, gb=sw * tr.m_b * GRAVITY if ballasted else 0.0,
+        sw=sw * GRAVITY if tr.kind != "winkler" else 0.0,
+        cf=tr.winkler_c if tr.kind == "winkler" else 0.0,
+        yr_far=inst.y_far[0], ys_far=inst.y_far[1], yb_far=inst.y_far[2],
+        G=sc.contact.G, kH=sc.contact.k_H,
+        amp=irr.amplitude if irr.kind == "sine" else 0.0,
+        lam=irr.wavelength if irr.kind == "sine" else 1.0, s_init=inst.s_init, **{
+            k: c[k] for k in ("a0", "a1", "a2", "a3", "a4", "a5", "a6", "a7")},
+    )
+    contact = (CONTACT_PRESCRIBED if inst.vehicle.prescribed else
+               CONTACT_HERTZ if sc.contact.kind == "hertz" else CONTACT_LINEAR)
+    ipar = dict(
+        contact=contact, nvoid=len(sc.voids), n_elem=inst.mesh.n_elem,
+        sleepers=int(tr.has_sleepers), tensionless=int(tr.tensionless_ballast),
+        rec_start=inst.rec_start, rec_every=num.record_every, hi_prev=inst.sleeper_hi,
+        n_total=inst.n_total, diverged=0,
+    )
+    return par, ipar
+
+
+def _n_rec(inst: Instance) -> int:
+    return (inst.n_total - inst.rec_start) // inst.scenario.numerics.record_every + 1
+
+
+def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int],
+               total: int) -> list[RunResult]:
+    from .engine import IPARAMS, PARAMS
+
+    t0 = time.perf_counter()
+    first = insts[0]
+    B = len(insts)
+    n, ns = first.mesh.n_dof, first.n_slots
+    nq, nw = first.vehicle.n_upper, first.vehicle.n_wheels
+    nv = max(len(i.scenario.voids) for i in insts)
+    nrec = max(_n_rec(i) for i in insts)
+    eng = _engine((B, n, ns, nq, nw, nv, nrec))
+    nd, nv1 = eng.nd, eng.nv
+
+    b = first.bands
+    eng.Mb.from_numpy(b.M)
+    eng.Gb.from_numpy(b.G)
+    eng.Wb.from_numpy(b.W)
+    eng.grav.from_numpy(b.gravity)
+    fixed = np.zeros(n, dtype=np.int32)
+    fixed[list(first.mesh.fixed_dofs)] = 1
+    eng.fixed.from_numpy(fixed)
+    eng.wdof.from_numpy(first.wheel_dofs.astype(np.int32))
+    eng.woff.from_numpy(first.vehicle.wheel_offsets.astype(float))
+
+    par = np.zeros((B, len(PARAMS)))
+    ipar = np.zeros((B, len(IPARAMS)), dtype=np.int32)
+    LU = np.zeros((B, n, 7))
+    Z = np.zeros((B, nw, n))
+    S = np.zeros((B, nw, nw))
+    u = np.zeros((B, n))
+    a = np.zeros((B, n))
+    slot_f = {k: np.zeros((B, ns)) for k in ("ys", "yb", "as_", "phi", "gap")}
+    tl = np.zeros((B, ns), dtype=np.int32)
+    vidx = np.zeros((B, nv1), dtype=np.int32)
+    vphi = np.ones((B, nv1))
+    vgap = np.zeros((B, nv1))
+    Kv = np.zeros((B, nd, nd))
+    Cv = np.zeros((B, nd, nd))
+    minv = np.zeros((B, nd))
+    fg = np.zeros((B, nd))
+    x = np.zeros((B, nd))
+    F = np.zeros((B, nw))
+    for k, inst in enumerate(insts):
+        p, ip = _pack(inst)
+        par[k] = [p[name] for name in PARAMS]
+        ipar[k] = [ip[name] for name in IPARAMS]
+        LU[k], Z[k], S[k] = effective_factor(inst)
+        u[k], a[k] = inst.u0, inst.a0_rail
+        slot_f["ys"][k], slot_f["yb"][k], slot_f["as_"][k] = inst.ys0, inst.yb0, inst.as0
+        for i in range(inst.sleeper_lo, inst.sleeper_hi + 1):
+            s = slot_of(i, ns)
+            ph, gp, t = inst.support_params(i)
+            slot_f["phi"][k, s], slot_f["gap"][k, s], tl[k, s] = ph, gp, int(t)
+        for j, vd in enumerate(inst.scenario.voids):
+            vidx[k, j], vphi[k, j], vgap[k, j] = vd.sleeper, 1.0 - vd.loss, vd.gap
+        veh = inst.vehicle
+        Kv[k], Cv[k], fg[k] = veh.K, veh.C, veh.gravity
+        minv[k] = 0.0 if veh.prescribed else 1.0 / veh.mass
+        x[k], F[k] = inst.x0, inst.F0
+    eng.par.from_numpy(par)
+    eng.ipar.from_numpy(ipar)
+    eng.LU.from_numpy(LU)
+    eng.Z.from_numpy(Z)
+    eng.S.from_numpy(S)
+    eng.u.from_numpy(u)
+    eng.v.from_numpy(np.zeros((B, n)))
+    eng.a.from_numpy(a)
+    eng.ys.from_numpy(slot_f["ys"])
+    eng.yb.from_numpy(slot_f["yb"])
+    eng.as_.from_numpy(slot_f["as_"])
+    for name in ("vs", "vb", "ab", "P", "asn", "abn"):
+        getattr(eng, name).from_numpy(np.zeros((B, ns)))
+    eng.phi.from_numpy(slot_f["phi"])
+    eng.gap.from_numpy(slot_f["gap"])
+    eng.tl.from_numpy(tl)
+    eng.vidx.from_numpy(vidx)
+    eng.vphi.from_numpy(vphi)
+    eng.vgap.from_numpy(vgap)
+    eng.Kv.from_numpy(Kv)
+    eng.Cv.from_numpy(Cv)
+    eng.minv.from_numpy(minv)
+    eng.fg.from_numpy(fg)
+    eng.x.from_numpy(x)
+    eng.xd.from_numpy(np.zeros((B, nd)))
+    eng.xdd.from_numpy(np.zeros((B, nd)))
+    eng.xdp.from_numpy(np.zeros((B, nd)))
+    eng.F.from_numpy(F)
+    eng.fmax.from_numpy(np.full((B, nw), -np.inf))
+    eng.fmin.from_numpy(np.full((B, nw), np.inf))
+    eng.dmax.from_numpy(np.full(B, -np.inf))
+    eng.vmax.from_numpy(np.full(B, -np.inf))
+    eng.hist.from_numpy(np.full(eng.hist.shape, np.nan))
+
+    n_max = max(i.n_total for i in insts)
+    for n0 in range(0, n_max, chunk_steps):
+        n1 = min(n0 + chunk_steps, n_max)
+        eng.advance(n0, n1)
+        if progress is not None:
+            done[0] += sum(max(0, min(n1, i.n_total) - n0) for i in insts)
+            progress(done[0], total)
+    wall = time.perf_counter() - t0
+
+    hist = eng.hist.to_numpy()
+    fmax, fmin = eng.fmax.to_numpy(), eng.fmin.to_numpy()
+    dmax, vmax = eng.dmax.to_numpy(), eng.vmax.to_numpy()
+    ip = eng.ipar.to_numpy()
+    out = []
+    for k, inst in enumerate(insts):
+        nr = _n_rec(inst)
+        rows = inst.rec_start + np.arange(nr) * inst.scenario.numerics.record_every
+        t = rows * inst.dt
+        h = hist[k, :nr]
+        nvk = len(inst.scenario.voids)
+        out.append(RunResult(
+            scenario=inst.scenario, t=t, position=inst.position(rows),
+            contact_force=h[:, :nw].copy(), rail_deflection=h[:, nw : 2 * nw].copy(),
+            wheel_displacement=h[:, 2 * nw : 3 * nw].copy(),
+            void_sleeper_displacement=h[:, 3 * nw : 3 * nw + nvk].copy(),
+            static_wheel_load=inst.vehicle.static_loads.copy(),
+            max_contact_force=fmax[k].copy(), min_contact_force=fmin[k].copy(),
+            max_rail_deflection=float(dmax[k]),
+            max_void_sleeper_displacement=float(vmax[k]) if nvk else float("nan"),
+            diverged=bool(ip[k, IPARAMS.index("diverged")]),
+            dt=inst.dt, n_steps=inst.n_total, wall_time_s=wall,
+        ))
+    return out

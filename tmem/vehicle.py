@@ -1,0 +1,110 @@
+"""Vehicle models as linear mass-spring-damper systems over their wheels (Eq. 2a).
+
+DOF vector ``x = [q; w]``: the upper DOFs ``q`` (car body, bogies, or a sprung mass) followed by
+the wheel DOFs ``w``. Downward positive; pitch angles positive nose-down, so a point at
+longitudinal offset ``a`` (positive forward) of a body with bounce ``y`` and pitch ``theta``
+moves by ``y + a theta``.
+
+ten_dof: q = [y_car, theta_car, y_bogie_front, theta_bogie_front, y_bogie_rear,
+theta_bogie_rear], w = [wheelset 1 (front) .. 4 (rear)]; wheel offsets behind the front wheel
+0, 2 l2, 2 l1, 2 l1 + 2 l2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import GRAVITY, Vehicle
+
+
+@dataclass(frozen=True)
+class VehicleSystem:
+    """Linear vehicle: ``M xdd + C xd + K x = f_gravity - B F`` (F: contact forces, up on the
+    wheels).
+
+    mass : ndarray, shape (nd,) [kg or kg m^2] (diagonal mass matrix)
+    K, C : ndarray, shape (nd, nd) [N/m, N s/m]
+    gravity : ndarray, shape (nd,) [N], constant forces (weights and static load)
+    n_upper : number of upper DOFs ``q``; the remaining ``n_wheels`` DOFs are the wheels
+    wheel_offsets : ndarray, shape (n_wheels,) [m], distance of each wheel behind the front one
+    prescribed : True for kind "load": no DOFs, the contact force is the constant static load
+    """
+
+    mass: np.ndarray
+    K: np.ndarray
+    C: np.ndarray
+    gravity: np.ndarray
+    n_upper: int
+    wheel_offsets: np.ndarray
+    static_loads: np.ndarray
+    prescribed: bool = False
+
+    @property
+    def n_wheels(self) -> int:
+        return len(self.wheel_offsets)
+
+    @property
+    def n_dof(self) -> int:
+        return len(self.mass)
+
+    def static_upper(self, wheel_disp: np.ndarray) -> np.ndarray:
+        """Upper DOFs in static equilibrium on wheels displaced by ``wheel_disp`` [m]."""
+        nq = self.n_upper
+        if nq == 0:
+            return np.zeros(0)
+        rhs = self.gravity[:nq] - self.K[:nq, nq:] @ wheel_disp
+        return np.linalg.solve(self.K[:nq, :nq], rhs)
+
+
+def _spring_matrix(n: int, links: list[tuple[float, dict[int, float]]]) -> np.ndarray:
+    """Sum of k b b^T over springs with connection vectors b (dict DOF -> coefficient)."""
+    k = np.zeros((n, n))
+    for stiff, conn in links:
+        b = np.zeros(n)
+        for dof, coef in conn.items():
+            b[dof] += coef
+        k += stiff * np.outer(b, b)
+    return k
+
+
+def vehicle_system(v: Vehicle) -> VehicleSystem:
+    g = GRAVITY
+    if v.kind == "ten_dof":
+        f = 0.5 if v.mass_reading == "half" else 1.0
+        mc, ic, mb, ib, mw = f * v.m_c, f * v.I_c, f * v.m_bogie, f * v.I_bogie, f * v.m_w
+        kp, cp, ks, cs = f * v.k_p, f * v.c_p, f * v.k_s, f * v.c_s
+        l1, l2 = v.l1, v.l2
+        # DOFs: 0 y_c, 1 th_c, 2 y_bf, 3 th_bf, 4 y_br, 5 th_br, 6..9 wheels front to rear
+        sec = [({2: 1.0, 0: -1.0, 1: -l1}), ({4: 1.0, 0: -1.0, 1: +l1})]
+        prim = [
+            {6: 1.0, 2: -1.0, 3: -l2},
+            {7: 1.0, 2: -1.0, 3: +l2},
+            {8: 1.0, 4: -1.0, 5: -l2},
+            {9: 1.0, 4: -1.0, 5: +l2},
+        ]
+        K = _spring_matrix(10, [(ks, c) for c in sec] + [(kp, c) for c in prim])
+        C = _spring_matrix(10, [(cs, c) for c in sec] + [(cp, c) for c in prim])
+        mass = np.array([mc, ic, mb, ib, mb, ib, mw, mw, mw, mw])
+        grav = g * np.array([mc, 0.0, mb, 0.0, mb, 0.0, mw, mw, mw, mw])
+        offs = np.array([0.0, 2 * l2, 2 * l1, 2 * l1 + 2 * l2])
+        static = np.full(4, (mc / 4 + mb / 2 + mw) * g)
+        return VehicleSystem(mass, K, C, grav, 6, offs, static)
+    if v.kind == "wheel":
+        if v.sprung_mass > 0:
+            K = _spring_matrix(2, [(v.k_p, {1: 1.0, 0: -1.0})])
+            C = _spring_matrix(2, [(v.c_p, {1: 1.0, 0: -1.0})])
+            mass = np.array([v.sprung_mass, v.m_w])
+            grav = np.array([v.static_load - v.m_w * g, v.m_w * g])
+            return VehicleSystem(mass, K, C, grav, 1, np.zeros(1), np.array([v.static_load]))
+        return VehicleSystem(
+            np.array([v.m_w]), np.zeros((1, 1)), np.zeros((1, 1)), np.array([v.static_load]), 0,
+            np.zeros(1), np.array([v.static_load]),
+        )
+    if v.kind == "load":
+        return VehicleSystem(
+            np.array([1.0]), np.zeros((1, 1)), np.zeros((1, 1)), np.array([v.static_load]), 0,
+            np.zeros(1), np.array([v.static_load]), prescribed=True,
+        )
+    raise ValueError(f"unknown vehicle kind {v.kind!r}")
