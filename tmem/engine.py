@@ -1,26 +1,31 @@
 """Taichi batch integrator: B independent instances advanced by many steps per kernel call.
 
 Every ``ti.`` call of tmem lives in this module. One kernel call advances a batch by a chunk of
-steps: parallel over instances (the outermost loop), serial in time inside, so an instance's
-state stays in cache across steps.
+steps: parallel over groups of ``LANES`` instances (the outermost loop), serial in time inside,
+so a group's state stays in cache across steps. The rail arrays of a group are stored as
+``LANES``-wide vectors (instance b = LANES g + l is lane l of group g): the banded rail solve,
+the bulk of the work, runs as SIMD over the lanes; sleepers, contact and vehicle run per lane.
 
 Explicit-implicit step n -> n+1 (train position s = s_init + V t):
 
 1. sleepers entering the segment at the front are put in the far-field rest state;
-2. sleepers, ballast masses and the upper vehicle DOFs: explicit Taylor predictor
+2. sleepers, ballast masses and vehicle DOFs: explicit Taylor predictor
    y += dt v + dt^2/2 a (velocity-Verlet positions);
 3. pad forces (Eq. 1a/1c) from the rail's Taylor-predicted state at the sleeper points,
    P = k1 (y_r - y_s) + c1 (dy_r/dt|x - v_s), with dy/dt|x = y_t - V y_r (the pad stays at
    fixed x); scattered through the element shape functions onto the rail;
 4. rail: Newmark (gamma, beta) with the constant effective matrix factorised once per
-   instance (banded LU, half-bandwidth 3), wheels implicit with it; the contact forces solve
-   F_j = H(delta*_j - sum_k S_jk F_k) (Hertz or linear, tensionless) by Gauss-Seidel-Newton on
-   the few wheels, with S the contact compliance from the precomputed unit responses Z;
+   instance (banded LU, half-bandwidth 3); the wheels are implicit with it: the contact
+   forces solve F_j = H(delta*_j - sum_k S_jk F_k) (Hertz or linear, tensionless) by
+   Gauss-Seidel-Newton over the wheels, S being the contact compliance from the precomputed
+   unit responses Z, and then u = u* + Z F;
 5. sleepers, ballast masses and upper vehicle DOFs: new accelerations from the step's forces,
    velocities by the trapezoidal rule (velocity Verlet); damping forces use predicted velocities.
+
+No arithmetic mixes instances, so an instance's numbers do not depend on its batch, its lane
+or the thread count. An instance past its last step keeps integrating (its lane-mates may
+still run) but its statistics and records are frozen.
 """
-
-
 
 import os
 
@@ -30,6 +35,19 @@ import numpy as np  # noqa: E402
 import taichi as ti  # noqa: E402
 
 _initialised: dict = {}
+
+LANES = 4  # f64 lanes per group (AVX2: 4 x f64)
+HB = 3  # half bandwidth of the rail matrices
+NB = 2 * HB + 1
+CONTACT_PRESCRIBED, CONTACT_HERTZ, CONTACT_LINEAR = 0, 1, 2
+SLOT_OFFSET = 1 << 20
+
+PARAMS = ("dt V h phi r_rear r_front Ls k1 c1 k2 c2 k3 c3 kbs cbs ms_inv mb_inv gs gb sw cf "
+          "yr_far ys_far yb_far a0 a1 a2 a3 a4 a5 a6 a7 G kH amp lam s_init").split()
+IPARAMS = ("contact nvoid n_elem sleepers tensionless rec_start rec_every hi_prev n_total "
+           "diverged").split()
+PIDX = {k: i for i, k in enumerate(PARAMS)}
+IIDX = {k: i for i, k in enumerate(IPARAMS)}
 
 
 def init(threads: int | None = None, debug: bool | None = None) -> None:
@@ -45,118 +63,120 @@ def init(threads: int | None = None, debug: bool | None = None) -> None:
         debug = os.environ.get("TMEM_TAICHI_DEBUG", "") not in ("", "0")
     ti.init(
         arch=ti.cpu, default_fp=ti.f64, default_ip=ti.i32, cpu_max_num_threads=threads,
+        # the default splits a parallel loop of < 1024 iterations onto one thread
         make_cpu_multithreading_loop=False, offline_cache=True, debug=debug,
         log_level=ti.WARN,
     )
     _initialised.update(threads=threads, debug=debug)
 
 
-HB = 3  # half bandwidth of the rail matrices
-CONTACT_PRESCRIBED, CONTACT_HERTZ, CONTACT_LINEAR = 0, 1, 2
-SLOT_OFFSET = 1 << 20
+def n_groups(B: int) -> int:
+    return (B + LANES - 1) // LANES
 
 
 @ti.data_oriented
 class BatchEngine:
-    """Fields for one batch shape. Allocate once per shape and reuse: a new field in a
-    template kernel would recompile it.
+    """Fields for one batch shape. Allocate once per shape and reuse (a new field in a
+    template kernel would recompile it).
 
-    Shapes: B instances, n rail DOFs, ns sleeper slots, nd vehicle DOFs (nq upper + nw
-    wheels), nv void slots, nrec recorded rows, nch = 3 nw + nv recorded channels.
+    Shapes: B instances in G = ceil(B / LANES) groups, n rail DOFs, ns sleeper slots, nd
+    vehicle DOFs (nq upper + nw wheels), nv void slots, nrec recorded rows and
+    nch = 3 nw + nv recorded channels per instance. Lane-vector fields (rail): index [g, p];
+    scalar fields: index [b] with b = LANES g + l. Rail rows are padded by HB zeros at both
+    ends (row p of the matrix is row p + HB of a padded field), so band loops need no tests.
     """
 
-    def __init__(self, B, n, ns, nq, nw, nv, nrec):
+    def __init__(self, B, n, ns, nq, nw, nv, nrec, winkler):
         init()
-        self.shape = (B, n, ns, nq, nw, nv, nrec)
+        G = n_groups(B)
+        Bp = G * LANES
         nd = nq + nw
         nv1 = max(nv, 1)
         nch = 3 * nw + nv1
-        self.B, self.n, self.ns, self.nq, self.nw, self.nd, self.nv = B, n, ns, nq, nw, nd, nv1
-        self.nch = nch
+        self.shape = (B, n, ns, nq, nw, nv, nrec, winkler)
+        self.B, self.G, self.Bp = B, G, Bp
+        self.n, self.ns, self.nq, self.nw, self.nd, self.nv, self.nch = n, ns, nq, nw, nd, nv1, nch
+        self.winkler = int(bool(winkler))
         f64, i32 = ti.f64, ti.i32
-        # shared by the batch
-        self.Mb = ti.field(f64, shape=(n, 2 * HB + 1))
-        self.Gb = ti.field(f64, shape=(n, 2 * HB + 1))
-        self.Wb = ti.field(f64, shape=(n, 2 * HB + 1))
+        npad = n + 2 * HB
+        # shared by the batch (band matrices, unpadded rows)
+        self.Mb = ti.field(f64, shape=(n, NB))
+        self.Gb = ti.field(f64, shape=(n, NB))
+        self.Wb = ti.field(f64, shape=(n, NB))
         self.grav = ti.field(f64, shape=n)
         self.fixed = ti.field(i32, shape=n)
         self.wdof = ti.field(i32, shape=nw)
         self.woff = ti.field(f64, shape=nw)
-        # rail state and factors, per instance
-        self.u = ti.field(f64)
-        self.v = ti.field(f64)
-        self.a = ti.field(f64)
-        self.R = ti.field(f64)
-        self.y = ti.field(f64)
-        ti.root.dense(ti.ij, (B, n)).place(self.u, self.v, self.a, self.R, self.y)
-        self.LU = ti.field(f64, shape=(B, n, 2 * HB + 1))
-        self.Z = ti.field(f64, shape=(B, nw, n))
-        self.S = ti.field(f64, shape=(B, nw, nw))
-        # scalar parameters per instance, packed: see PARAMS
-        self.par = ti.field(f64, shape=(B, len(PARAMS)))
-        self.ipar = ti.field(i32, shape=(B, len(IPARAMS)))
+        # rail state of a group, lanes: u, v, a; w1 = a0 u + a2 v + a3 a and
+        # w2 = a1 u + a4 v + a5 a (the Newmark history terms); R load; y work vector
+        vec = lambda: ti.Vector.field(LANES, f64)  # noqa: E731
+        self.u, self.v, self.a, self.w1, self.w2, self.R, self.y = (vec() for _ in range(7))
+        ti.root.dense(ti.ij, (G, npad)).place(self.u, self.v, self.a, self.w1, self.w2, self.R,
+                                              self.y)
+        self.LU = ti.Vector.field(LANES, f64, shape=(G, n, NB))
+        self.Z = ti.Vector.field(LANES, f64, shape=(G, nw, n))
+        self.Fv = ti.Vector.field(LANES, f64, shape=(G, nw))
+        # per-instance scalars
+        self.par = ti.field(f64, shape=(Bp, len(PARAMS)))
+        self.ipar = ti.field(i32, shape=(Bp, len(IPARAMS)))
+        self.S = ti.field(f64, shape=(Bp, nw, nw))
         # sleeper slots
-        self.ys = ti.field(f64)
-        self.vs = ti.field(f64)
-        self.as_ = ti.field(f64)
-        self.yb = ti.field(f64)
-        self.vb = ti.field(f64)
-        self.ab = ti.field(f64)
-        self.P = ti.field(f64)
-        self.asn = ti.field(f64)
-        self.abn = ti.field(f64)
-        self.phi = ti.field(f64)
-        self.gap = ti.field(f64)
+        names = "ys vs as_ yb vb ab P asn abn phi gap".split()
+        for nm in names:
+            setattr(self, nm, ti.field(f64))
         self.tl = ti.field(i32)
-        ti.root.dense(ti.ij, (B, ns)).place(self.ys, self.vs, self.as_, self.yb, self.vb, self.ab,
-                                            self.P, self.asn, self.abn, self.phi, self.gap, self.tl)
-        self.vidx = ti.field(i32, shape=(B, nv1))
-        self.vphi = ti.field(f64, shape=(B, nv1))
-        self.vgap = ti.field(f64, shape=(B, nv1))
+        ti.root.dense(ti.ij, (Bp, ns)).place(*(getattr(self, nm) for nm in names), self.tl)
+        self.vidx = ti.field(i32, shape=(Bp, nv1))
+        self.vphi = ti.field(f64, shape=(Bp, nv1))
+        self.vgap = ti.field(f64, shape=(Bp, nv1))
         # vehicle
-        self.Kv = ti.field(f64, shape=(B, nd, nd))
-        self.Cv = ti.field(f64, shape=(B, nd, nd))
-        self.minv = ti.field(f64, shape=(B, nd))
-        self.fg = ti.field(f64, shape=(B, nd))
-        self.x = ti.field(f64, shape=(B, nd))
-        self.xd = ti.field(f64, shape=(B, nd))
-        self.xdd = ti.field(f64, shape=(B, nd))
-        self.xdp = ti.field(f64, shape=(B, nd))
-        self.F = ti.field(f64, shape=(B, nw))
-        self.dstar = ti.field(f64, shape=(B, nw))
-        self.fw = ti.field(f64, shape=(B, nw))
+        self.Kv = ti.field(f64, shape=(Bp, nd, nd))
+        self.Cv = ti.field(f64, shape=(Bp, nd, nd))
+        self.minv = ti.field(f64, shape=(Bp, nd))
+        self.fg = ti.field(f64, shape=(Bp, nd))
+        self.x = ti.field(f64, shape=(Bp, nd))
+        self.xd = ti.field(f64, shape=(Bp, nd))
+        self.xdd = ti.field(f64, shape=(Bp, nd))
+        self.xdp = ti.field(f64, shape=(Bp, nd))
+        self.F = ti.field(f64, shape=(Bp, nw))
+        self.fw = ti.field(f64, shape=(Bp, nw))
         # statistics and records
-        self.fmax = ti.field(f64, shape=(B, nw))
-        self.fmin = ti.field(f64, shape=(B, nw))
-        self.dmax = ti.field(f64, shape=B)
-        self.vmax = ti.field(f64, shape=B)
-        self.hist = ti.field(f64, shape=(B, max(nrec, 1), nch))
+        self.fmax = ti.field(f64, shape=(Bp, nw))
+        self.fmin = ti.field(f64, shape=(Bp, nw))
+        self.dmax = ti.field(f64, shape=Bp)
+        self.vmax = ti.field(f64, shape=Bp)
+        self.hist = ti.field(f64, shape=(Bp, max(nrec, 1), nch))
 
-    # ------------------------------------------------------------------ kernel pieces
+    def rail_deflection(self) -> np.ndarray:
+        """Rail DOFs u (relative to the far field), shape (B, n): node-ordered [y, psi]."""
+        u = self.u.to_numpy()  # (G, n + 2 HB, LANES)
+        return np.moveaxis(u, -1, 1).reshape(self.Bp, -1)[: self.B, HB : HB + self.n]
+
+    # ------------------------------------------------------------------ helpers
     @ti.func
-    def shape_y(self, xi, h, phi, k):
-        """Deflection shape function k of the interdependent element and its r-derivative."""
+    def shape_y(self, xi, h, phi):
+        """Deflection shape functions of the interdependent element (see tmem.rail) and
+        their r-derivatives at local coordinate xi."""
         c = 1.0 / (1.0 + phi)
         x2 = xi * xi
         x3 = x2 * xi
-        n = 0.0
-        dn = 0.0
-        if k == 0:
-            n = c * (2 * x3 - 3 * x2 - phi * xi + 1 + phi)
-            dn = c / h * (6 * x2 - 6 * xi - phi)
-        elif k == 1:
-            n = c * h * (x3 - (2 + phi / 2) * x2 + (1 + phi / 2) * xi)
-            dn = c * (3 * x2 - (4 + phi) * xi + (1 + phi / 2))
-        elif k == 2:
-            n = c * (-2 * x3 + 3 * x2 + phi * xi)
-            dn = c / h * (-6 * x2 + 6 * xi + phi)
-        else:
-            n = c * h * (x3 - (1 - phi / 2) * x2 - (phi / 2) * xi)
-            dn = c * (3 * x2 - (2 - phi) * xi - phi / 2)
+        n = ti.Vector([
+            c * (2 * x3 - 3 * x2 - phi * xi + 1 + phi),
+            c * h * (x3 - (2 + phi / 2) * x2 + (1 + phi / 2) * xi),
+            c * (-2 * x3 + 3 * x2 + phi * xi),
+            c * h * (x3 - (1 - phi / 2) * x2 - (phi / 2) * xi),
+        ])
+        dn = ti.Vector([
+            c / h * (6 * x2 - 6 * xi - phi),
+            c * (3 * x2 - (4 + phi) * xi + (1 + phi / 2)),
+            c / h * (-6 * x2 + 6 * xi + phi),
+            c * (3 * x2 - (2 - phi) * xi - phi / 2),
+        ])
         return n, dn
 
     @ti.func
     def support(self, d, dd, k2, c2, phi, gap, tl):
+        """Support force under a sleeper (tmem.track.support_force)."""
         f = phi * (k2 * d + c2 * dd)
         if tl != 0:
             f = 0.0
@@ -165,8 +185,9 @@ class BatchEngine:
         return f
 
     @ti.func
-    def hertz_solve(self, c, s, G, kH, kind, F0):
-        """Solve F = H(c - s F) for one wheel (H tensionless Hertz or linear)."""
+    def contact_solve(self, c, s, G, kH, kind, F0):
+        """Solve F = H(c - s F) for one wheel, H tensionless Hertz or linear. For Hertz the
+        function F - H(c - s F) is concave and increasing, so Newton never overshoots."""
         F = 0.0
         if c > 0.0:
             if kind == CONTACT_LINEAR:
@@ -174,11 +195,9 @@ class BatchEngine:
             else:
                 F = ti.min(ti.max(F0, 0.0), c / s)
                 for _ in range(50):
-                    d = ti.max(c - s * F, 0.0)
-                    q = ti.sqrt(d / G)
+                    q = ti.sqrt(ti.max(c - s * F, 0.0) / G)
                     g = F - q * q * q
-                    dg = 1.0 + 1.5 * s * q / G
-                    Fn = ti.max(F - g / dg, 0.0)
+                    Fn = ti.max(F - g / (1.0 + 1.5 * s * q / G), 0.0)
                     done = ti.abs(Fn - F) <= 1e-10 * (1.0 + F)
                     F = Fn
                     if done:
@@ -186,16 +205,175 @@ class BatchEngine:
         return F
 
     @ti.func
-    def step(self, b, n, nd_, n_rec_rows):
+    def slot(self, i):
+        return (i + SLOT_OFFSET * self.ns) % self.ns
+
+    @ti.func
+    def segment(self, b, s1):
+        """Indices lo..hi of the sleepers inside the truncated segment at train position s1."""
+        Ls = self.par[b, PIDX["Ls"]]
+        lo = ti.cast(ti.floor((s1 + self.par[b, PIDX["r_rear"]]) / Ls), ti.i32) + 1
+        hi = ti.cast(ti.floor((s1 + self.par[b, PIDX["r_front"]]) / Ls), ti.i32)
+        if hi * Ls - s1 >= self.par[b, PIDX["r_front"]]:
+            hi -= 1
+        if self.ipar[b, IIDX["sleepers"]] == 0:
+            lo = 0
+            hi = -1
+        return lo, hi
+
+    @ti.func
+    def s_at(self, b, n):
+        return self.par[b, PIDX["s_init"]] + self.par[b, PIDX["V"]] * (
+            ti.cast(n, ti.f64) * self.par[b, PIDX["dt"]])
+
+    # ------------------------------------------------------------------ per-lane phases
+    @ti.func
+    def lane_predict(self, g, l, n):
+        """Steps 1-3 for instance b = lane l of group g: sleepers, pads, vehicle predictor."""
+        b = g * LANES + l
         dt = self.par[b, PIDX["dt"]]
+        half = 0.5 * dt * dt
         V = self.par[b, PIDX["V"]]
+        s1 = self.s_at(b, n + 1)
+        lo, hi = self.segment(b, s1)
+        hprev = self.ipar[b, IIDX["hi_prev"]]
+        for i in range(ti.max(hprev + 1, lo), hi + 1):
+            sl = self.slot(i)
+            self.ys[b, sl] = self.par[b, PIDX["ys_far"]]
+            self.vs[b, sl] = 0.0
+            self.as_[b, sl] = 0.0
+            self.yb[b, sl] = self.par[b, PIDX["yb_far"]]
+            self.vb[b, sl] = 0.0
+            self.ab[b, sl] = 0.0
+            ph = 1.0
+            gp = 0.0
+            tl = self.ipar[b, IIDX["tensionless"]]
+            for k in range(self.ipar[b, IIDX["nvoid"]]):
+                if self.vidx[b, k] == i:
+                    ph = self.vphi[b, k]
+                    gp = self.vgap[b, k]
+                    tl = 1
+            self.phi[b, sl] = ph
+            self.gap[b, sl] = gp
+            self.tl[b, sl] = tl
+        if hi > hprev:
+            self.ipar[b, IIDX["hi_prev"]] = hi
         h = self.par[b, PIDX["h"]]
         phi_r = self.par[b, PIDX["phi"]]
         r_rear = self.par[b, PIDX["r_rear"]]
-        r_front = self.par[b, PIDX["r_front"]]
         Ls = self.par[b, PIDX["Ls"]]
         k1 = self.par[b, PIDX["k1"]]
         c1 = self.par[b, PIDX["c1"]]
+        yr_far = self.par[b, PIDX["yr_far"]]
+        n_el = self.ipar[b, IIDX["n_elem"]]
+        for i in range(lo, hi + 1):
+            sl = self.slot(i)
+            vsp = self.vs[b, sl] + dt * self.as_[b, sl]
+            ys = self.ys[b, sl] + dt * self.vs[b, sl] + half * self.as_[b, sl]
+            self.ys[b, sl] = ys
+            self.yb[b, sl] = self.yb[b, sl] + dt * self.vb[b, sl] + half * self.ab[b, sl]
+            z = (i * Ls - s1 - r_rear) / h
+            e = ti.min(ti.max(ti.cast(ti.floor(z), ti.i32), 0), n_el - 1)
+            N, dN = self.shape_y(z - e, h, phi_r)
+            p0 = 2 * e + HB
+            yr = yr_far
+            vr = 0.0
+            sr = 0.0
+            for k in ti.static(range(4)):
+                uk = self.u[g, p0 + k][l]
+                vk = self.v[g, p0 + k][l]
+                ak = self.a[g, p0 + k][l]
+                up = uk + dt * vk + half * ak
+                yr += N[k] * up
+                sr += dN[k] * up
+                vr += N[k] * (vk + dt * ak)
+            # Eq. 1a/1c: the pad damper sees dy/dt at fixed x = y_t - V y_r
+            P = k1 * (yr - ys) + c1 * (vr - V * sr - vsp)
+            self.P[b, sl] = P
+            for k in ti.static(range(4)):
+                self.R[g, p0 + k][l] -= N[k] * P
+        # vehicle: Taylor predictor of all DOFs, suspension forces on the wheels
+        nd = self.nd
+        for k in range(nd):
+            self.xdp[b, k] = self.xd[b, k] + dt * self.xdd[b, k]
+            self.x[b, k] = self.x[b, k] + dt * self.xd[b, k] + half * self.xdd[b, k]
+        for j in range(self.nw):
+            r = self.nq + j
+            f = self.fg[b, r]
+            for k in range(nd):
+                f -= self.Kv[b, r, k] * self.x[b, k] + self.Cv[b, r, k] * self.xdp[b, k]
+            self.fw[b, j] = f
+
+    @ti.func
+    def lane_contact(self, g, l, n):
+        """Step 4b: wheels implicit with the rail; contact forces by Gauss-Seidel-Newton."""
+        b = g * LANES + l
+        nq = self.nq
+        nw = self.nw
+        a0 = self.par[b, PIDX["a0"]]
+        amp = self.par[b, PIDX["amp"]]
+        lam = self.par[b, PIDX["lam"]]
+        yr_far = self.par[b, PIDX["yr_far"]]
+        kind = self.ipar[b, IIDX["contact"]]
+        s1 = self.s_at(b, n + 1)
+        if kind == CONTACT_PRESCRIBED:
+            for j in range(nw):
+                self.F[b, j] = self.fg[b, nq + j]
+        else:
+            G = self.par[b, PIDX["G"]]
+            kH = self.par[b, PIDX["kH"]]
+            dstar = ti.Vector([0.0, 0.0, 0.0, 0.0])
+            for j in ti.static(range(4)):
+                if ti.static(j < self.nw):
+                    r = nq + j
+                    # x holds the Taylor prediction x_n + dt v + dt^2/2 a, so the Newmark
+                    # predictor is x - a / a0; then u_w = u_w* - F / (a0 m_w)
+                    ustar = self.x[b, r] + (self.fw[b, j] * self.minv[b, r] - self.xdd[b, r]) / a0
+                    self.xdp[b, r] = ustar
+                    irr = 0.0
+                    if amp != 0.0:
+                        irr = amp * ti.sin(6.283185307179586 * (s1 - self.woff[j]) / lam)
+                    dstar[j] = ustar - (self.y[g, self.wdof[j] + HB][l] + yr_far) - irr
+            for _sweep in range(30):
+                change = 0.0
+                for j in ti.static(range(4)):
+                    if ti.static(j < self.nw):
+                        c = dstar[j]
+                        for k in ti.static(range(4)):
+                            if ti.static(k < self.nw and k != j):
+                                c -= self.S[b, j, k] * self.F[b, k]
+                        Fn = self.contact_solve(c, self.S[b, j, j], G, kH, kind, self.F[b, j])
+                        change = ti.max(change, ti.abs(Fn - self.F[b, j]))
+                        self.F[b, j] = Fn
+                if change <= 1e-7 or nw == 1:
+                    break
+        for j in range(nw):
+            self.Fv[g, j][l] = self.F[b, j]
+
+    @ti.func
+    def lane_correct(self, g, l, n):
+        """Step 5 and statistics: wheels' Newmark update, sleepers, ballast and upper vehicle
+        accelerations (velocity Verlet), records."""
+        b = g * LANES + l
+        dt = self.par[b, PIDX["dt"]]
+        a0 = self.par[b, PIDX["a0"]]
+        a6 = self.par[b, PIDX["a6"]]
+        a7 = self.par[b, PIDX["a7"]]
+        nq = self.nq
+        nw = self.nw
+        nd = self.nd
+        kind = self.ipar[b, IIDX["contact"]]
+        if kind != CONTACT_PRESCRIBED:
+            for j in range(nw):
+                r = nq + j
+                un = self.xdp[b, r] - self.F[b, j] * self.minv[b, r] / a0
+                an = (self.fw[b, j] - self.F[b, j]) * self.minv[b, r]
+                self.xd[b, r] = self.xd[b, r] + a6 * self.xdd[b, r] + a7 * an
+                self.xdd[b, r] = an
+                self.x[b, r] = un
+                self.xdp[b, r] = self.xd[b, r]
+        s1 = self.s_at(b, n + 1)
+        lo, hi = self.segment(b, s1)
         k2 = self.par[b, PIDX["k2"]]
         c2 = self.par[b, PIDX["c2"]]
         k3 = self.par[b, PIDX["k3"]]
@@ -206,243 +384,74 @@ class BatchEngine:
         mb_inv = self.par[b, PIDX["mb_inv"]]
         gs = self.par[b, PIDX["gs"]]
         gb = self.par[b, PIDX["gb"]]
-        sw = self.par[b, PIDX["sw"]]
-        cf = self.par[b, PIDX["cf"]]
-        yr_far = self.par[b, PIDX["yr_far"]]
-        ys_far = self.par[b, PIDX["ys_far"]]
         yb_far = self.par[b, PIDX["yb_far"]]
-        a0 = self.par[b, PIDX["a0"]]
-        a1 = self.par[b, PIDX["a1"]]
-        a2 = self.par[b, PIDX["a2"]]
-        a3 = self.par[b, PIDX["a3"]]
-        a4 = self.par[b, PIDX["a4"]]
-        a5 = self.par[b, PIDX["a5"]]
-        a6 = self.par[b, PIDX["a6"]]
-        a7 = self.par[b, PIDX["a7"]]
-        G = self.par[b, PIDX["G"]]
-        kH = self.par[b, PIDX["kH"]]
-        amp = self.par[b, PIDX["amp"]]
-        lam = self.par[b, PIDX["lam"]]
-        s_init = self.par[b, PIDX["s_init"]]
-        kind = self.ipar[b, IIDX["contact"]]
-        ns = self.ns
-        nv = self.ipar[b, IIDX["nvoid"]]
-        nq = self.nq
-        nw = self.nw
-        n_el = self.ipar[b, IIDX["n_elem"]]
-        has_sl = self.ipar[b, IIDX["sleepers"]]
-        tl_all = self.ipar[b, IIDX["tensionless"]]
-        rec_start = self.ipar[b, IIDX["rec_start"]]
-        rec_every = self.ipar[b, IIDX["rec_every"]]
-        nr = self.n
-        half = 0.5 * dt * dt
-
-        s1 = s_init + V * (ti.cast(n + 1, ti.f64) * dt)
-        lo = 0
-        hi = -1
-        if has_sl != 0:
-            # 1. sleepers in the segment; entering ones start at far-field rest
-            lo = ti.cast(ti.floor((s1 + r_rear) / Ls), ti.i32) + 1
-            hi = ti.cast(ti.floor((s1 + r_front) / Ls), ti.i32)
-            if hi * Ls - s1 >= r_front:
-                hi -= 1
-            hprev = self.ipar[b, IIDX["hi_prev"]]
-            for i in range(hprev + 1, hi + 1):
-                sl = (i + SLOT_OFFSET * ns) % ns
-                self.ys[b, sl] = ys_far
-                self.vs[b, sl] = 0.0
-                self.as_[b, sl] = 0.0
-                self.yb[b, sl] = yb_far
-                self.vb[b, sl] = 0.0
-                self.ab[b, sl] = 0.0
-                ph = 1.0
-                gp = 0.0
-                tl = tl_all
-                for k in range(nv):
-                    if self.vidx[b, k] == i:
-                        ph = self.vphi[b, k]
-                        gp = self.vgap[b, k]
-                        tl = 1
-                self.phi[b, sl] = ph
-                self.gap[b, sl] = gp
-                self.tl[b, sl] = tl
-            self.ipar[b, IIDX["hi_prev"]] = hi
-            # 2. explicit predictor of sleepers and ballast
-            for i in range(lo, hi + 1):
-                sl = (i + SLOT_OFFSET * ns) % ns
-                self.ys[b, sl] = self.ys[b, sl] + dt * self.vs[b, sl] + half * self.as_[b, sl]
-                self.yb[b, sl] = self.yb[b, sl] + dt * self.vb[b, sl] + half * self.ab[b, sl]
-        # rail load vector: self-weight, then pad forces
-        for p in range(nr):
-            self.R[b, p] = sw * self.grav[p]
-        if has_sl != 0:
-            for i in range(lo, hi + 1):
-                sl = (i + SLOT_OFFSET * ns) % ns
-                z = (i * Ls - s1 - r_rear) / h
-                e = ti.min(ti.max(ti.cast(ti.floor(z), ti.i32), 0), n_el - 1)
-                xi = z - e
-                d0 = 2 * e
-                yr = yr_far
-                vr = 0.0
-                sr = 0.0
-                for k in ti.static(range(4)):
-                    nk, dnk = self.shape_y(xi, h, phi_r, k)
-                    up = self.u[b, d0 + k] + dt * self.v[b, d0 + k] + half * self.a[b, d0 + k]
-                    vp = self.v[b, d0 + k] + dt * self.a[b, d0 + k]
-                    yr += nk * up
-                    vr += nk * vp
-                    sr += dnk * up
-                vsp = self.vs[b, sl] + dt * self.as_[b, sl]
-                # Eq. 1a/1c: the pad damper sees dy/dt at fixed x = y_t - V y_r
-                P = k1 * (yr - self.ys[b, sl]) + c1 * (vr - V * sr - vsp)
-                self.P[b, sl] = P
-                for k in ti.static(range(4)):
-                    nk, dnk = self.shape_y(xi, h, phi_r, k)
-                    self.R[b, d0 + k] = self.R[b, d0 + k] - nk * P
-        # 3. vehicle: predictor of all DOFs, suspension forces on the wheels
-        for k in range(nd_):
-            self.xdp[b, k] = self.xd[b, k] + dt * self.xdd[b, k]
-            self.x[b, k] = self.x[b, k] + dt * self.xd[b, k] + half * self.xdd[b, k]
-        for j in range(nw):
-            r = nq + j
-            f = self.fg[b, r]
-            for k in range(nd_):
-                f -= self.Kv[b, r, k] * self.x[b, k] + self.Cv[b, r, k] * self.xdp[b, k]
-            self.fw[b, j] = f
-        # 4. rail right-hand side and banded solve (forward sweep)
-        for p in range(nr):
-            acc = self.R[b, p]
-            for j in ti.static(range(2 * HB + 1)):
-                q = p + j - HB
-                if q >= 0 and q < nr:
-                    cq = -2.0 * V * self.Gb[p, j] + cf * self.Wb[p, j]
-                    acc += self.Mb[p, j] * (a0 * self.u[b, q] + a2 * self.v[b, q] + a3 * self.a[b, q])
-                    acc += cq * (a1 * self.u[b, q] + a4 * self.v[b, q] + a5 * self.a[b, q])
-            if self.fixed[p] != 0:
-                acc = 0.0
-            for j in ti.static(range(1, HB + 1)):
-                if p - j >= 0:
-                    acc -= self.LU[b, p, HB - j] * self.y[b, p - j]
-            self.y[b, p] = acc
-        for pp in range(nr):  # back substitution, result u* in y
-            p = nr - 1 - pp
-            acc = self.y[b, p]
-            for j in ti.static(range(1, HB + 1)):
-                if p + j < nr:
-                    acc -= self.LU[b, p, HB + j] * self.y[b, p + j]
-            self.y[b, p] = acc * self.LU[b, p, HB]
-        # wheels (implicit with the rail). x holds the Taylor prediction x_n + dt v + dt^2/2 a,
-        # so the Newmark predictor is x - beta dt^2 a = x - a / a0; then u_w = u_w* - F / (a0 m_w)
-        for j in range(nw):
-            r = nq + j
-            ustar = self.x[b, r] + (self.fw[b, j] * self.minv[b, r] - self.xdd[b, r]) / a0
-            self.dstar[b, j] = ustar
-            xw = s1 - self.woff[j]
-            irr = 0.0
-            if amp != 0.0:
-                irr = amp * ti.sin(6.283185307179586 * xw / lam)
-            self.dstar[b, j] = ustar - (self.y[b, self.wdof[j]] + yr_far) - irr
-            self.xdp[b, r] = ustar  # u_w* until the contact is solved
-        # contact forces: Gauss-Seidel over wheels, scalar Newton per wheel
-        if kind == CONTACT_PRESCRIBED:
-            for j in range(nw):
-                self.F[b, j] = self.fg[b, nq + j]
-        else:
-            for _sweep in range(30):
-                change = 0.0
-                for j in range(nw):
-                    c = self.dstar[b, j]
-                    for k in range(nw):
-                        if k != j:
-                            c -= self.S[b, j, k] * self.F[b, k]
-                    Fn = self.hertz_solve(c, self.S[b, j, j], G, kH, kind, self.F[b, j])
-                    change = ti.max(change, ti.abs(Fn - self.F[b, j]))
-                    self.F[b, j] = Fn
-                if change <= 1e-7 or nw == 1:
-                    break
-        # 5. rail update u = u* + Z F, Newmark accelerations and velocities
-        for p in range(nr):
-            un = self.y[b, p]
-            for k in range(nw):
-                un += self.Z[b, k, p] * self.F[b, k]
-            an = a0 * (un - self.u[b, p]) - a2 * self.v[b, p] - a3 * self.a[b, p]
-            self.v[b, p] = self.v[b, p] + a6 * self.a[b, p] + a7 * an
-            self.a[b, p] = an
-            self.u[b, p] = un
-        if kind != CONTACT_PRESCRIBED:
-            for j in range(nw):
-                r = nq + j
-                un = self.xdp[b, r] - self.F[b, j] * self.minv[b, r] / a0
-                an = (self.fw[b, j] - self.F[b, j]) * self.minv[b, r]
-                self.xd[b, r] = self.xd[b, r] + a6 * self.xdd[b, r] + a7 * an
-                self.xdd[b, r] = an
-                self.x[b, r] = un
-                self.xdp[b, r] = self.xd[b, r]
-        # 6. sleepers and ballast: new accelerations, velocity Verlet
-        if has_sl != 0:
-            for i in range(lo, hi + 1):
-                sl = (i + SLOT_OFFSET * ns) % ns
-                vsp = self.vs[b, sl] + dt * self.as_[b, sl]
-                vbp = self.vb[b, sl] + dt * self.ab[b, sl]
-                f = self.support(self.ys[b, sl] - self.yb[b, sl], vsp - vbp, k2, c2,
-                                 self.phi[b, sl], self.gap[b, sl], self.tl[b, sl])
-                self.asn[b, sl] = (self.P[b, sl] - f + gs) * ms_inv
-                ybl = yb_far
-                vbl = 0.0
-                ybr = yb_far
-                vbr = 0.0
-                if i - 1 >= lo:
-                    sll = (i - 1 + SLOT_OFFSET * ns) % ns
-                    ybl = self.yb[b, sll]
-                    vbl = self.vb[b, sll] + dt * self.ab[b, sll]
-                if i + 1 <= hi:
-                    slr = (i + 1 + SLOT_OFFSET * ns) % ns
-                    ybr = self.yb[b, slr]
-                    vbr = self.vb[b, slr] + dt * self.ab[b, slr]
-                yb = self.yb[b, sl]
-                fb = f - k3 * yb - c3 * vbp - kbs * (2 * yb - ybl - ybr) - cbs * (2 * vbp - vbl - vbr) + gb
-                self.abn[b, sl] = fb * mb_inv
-            for i in range(lo, hi + 1):
-                sl = (i + SLOT_OFFSET * ns) % ns
-                self.vs[b, sl] = self.vs[b, sl] + 0.5 * dt * (self.as_[b, sl] + self.asn[b, sl])
-                self.as_[b, sl] = self.asn[b, sl]
-                self.vb[b, sl] = self.vb[b, sl] + 0.5 * dt * (self.ab[b, sl] + self.abn[b, sl])
-                self.ab[b, sl] = self.abn[b, sl]
-        # upper vehicle DOFs: accelerations from suspension forces with the new wheel state
+        for i in range(lo, hi + 1):
+            sl = self.slot(i)
+            vsp = self.vs[b, sl] + dt * self.as_[b, sl]
+            vbp = self.vb[b, sl] + dt * self.ab[b, sl]
+            f = self.support(self.ys[b, sl] - self.yb[b, sl], vsp - vbp, k2, c2,
+                             self.phi[b, sl], self.gap[b, sl], self.tl[b, sl])
+            self.asn[b, sl] = (self.P[b, sl] - f + gs) * ms_inv
+            ybl = yb_far
+            vbl = 0.0
+            ybr = yb_far
+            vbr = 0.0
+            if i > lo:
+                sll = self.slot(i - 1)
+                ybl = self.yb[b, sll]
+                vbl = self.vb[b, sll] + dt * self.ab[b, sll]
+            if i < hi:
+                slr = self.slot(i + 1)
+                ybr = self.yb[b, slr]
+                vbr = self.vb[b, slr] + dt * self.ab[b, slr]
+            yb = self.yb[b, sl]
+            # Eq. 1d: support, subgrade, shear coupling to the neighbouring ballast masses
+            fb = f - k3 * yb - c3 * vbp - kbs * (2 * yb - ybl - ybr) - cbs * (2 * vbp - vbl - vbr) + gb
+            self.abn[b, sl] = fb * mb_inv
+        for i in range(lo, hi + 1):
+            sl = self.slot(i)
+            self.vs[b, sl] = self.vs[b, sl] + 0.5 * dt * (self.as_[b, sl] + self.asn[b, sl])
+            self.as_[b, sl] = self.asn[b, sl]
+            self.vb[b, sl] = self.vb[b, sl] + 0.5 * dt * (self.ab[b, sl] + self.abn[b, sl])
+            self.ab[b, sl] = self.abn[b, sl]
         for r in range(nq):
             f = self.fg[b, r]
-            for k in range(nd_):
+            for k in range(nd):
                 f -= self.Kv[b, r, k] * self.x[b, k] + self.Cv[b, r, k] * self.xdp[b, k]
             an = f * self.minv[b, r]
             self.xd[b, r] = self.xd[b, r] + 0.5 * dt * (self.xdd[b, r] + an)
             self.xdd[b, r] = an
-        # 7. statistics and records over the passage
-        if n + 1 >= rec_start:
+        # statistics and records over the passage
+        rec_start = self.ipar[b, IIDX["rec_start"]]
+        if n + 1 >= rec_start and n < self.ipar[b, IIDX["n_total"]] and \
+                self.ipar[b, IIDX["diverged"]] == 0:
+            yr_far = self.par[b, PIDX["yr_far"]]
+            nv = self.ipar[b, IIDX["nvoid"]]
             bad = 0
             for j in range(nw):
                 Fj = self.F[b, j]
-                if not (ti.abs(Fj) < 1e12):
+                dj = self.u[g, self.wdof[j] + HB][l] + yr_far
+                if not (ti.abs(Fj) < 1e12 and ti.abs(dj) < 1.0):
                     bad = 1
                 self.fmax[b, j] = ti.max(self.fmax[b, j], Fj)
                 self.fmin[b, j] = ti.min(self.fmin[b, j], Fj)
-                dj = self.u[b, self.wdof[j]] + yr_far
-                if not (ti.abs(dj) < 1.0):
-                    bad = 1
                 self.dmax[b] = ti.max(self.dmax[b], dj)
             for k in range(nv):
                 i = self.vidx[b, k]
                 if i >= lo and i <= hi:
-                    self.vmax[b] = ti.max(self.vmax[b], self.ys[b, (i + SLOT_OFFSET * ns) % ns])
+                    self.vmax[b] = ti.max(self.vmax[b], self.ys[b, self.slot(i)])
             if bad != 0:
                 self.ipar[b, IIDX["diverged"]] = 1
             m = n + 1 - rec_start
+            rec_every = self.ipar[b, IIDX["rec_every"]]
             if m % rec_every == 0:
                 row = m // rec_every
-                if row < n_rec_rows:
+                if row < self.hist.shape[1]:
                     for j in range(nw):
+                        dj = self.u[g, self.wdof[j] + HB][l] + yr_far
                         self.hist[b, row, j] = self.F[b, j]
-                        self.hist[b, row, nw + j] = self.u[b, self.wdof[j]] + yr_far
-                        xw = self.u[b, self.wdof[j]] + yr_far
+                        self.hist[b, row, nw + j] = dj
+                        xw = dj
                         if kind != CONTACT_PRESCRIBED:
                             xw = self.x[b, nq + j]
                         self.hist[b, row, 2 * nw + j] = xw
@@ -450,23 +459,83 @@ class BatchEngine:
                         i = self.vidx[b, k]
                         val = ti.math.nan
                         if i >= lo and i <= hi:
-                            val = self.ys[b, (i + SLOT_OFFSET * ns) % ns]
+                            val = self.ys[b, self.slot(i)]
                         self.hist[b, row, 3 * nw + k] = val
+
+    # ------------------------------------------------------------------ one step of a group
+    @ti.func
+    def step(self, g, n):
+        b0 = g * LANES
+        a0 = self.par[b0, PIDX["a0"]]
+        a1 = self.par[b0, PIDX["a1"]]
+        a2 = self.par[b0, PIDX["a2"]]
+        a3 = self.par[b0, PIDX["a3"]]
+        a4 = self.par[b0, PIDX["a4"]]
+        a5 = self.par[b0, PIDX["a5"]]
+        a6 = self.par[b0, PIDX["a6"]]
+        a7 = self.par[b0, PIDX["a7"]]
+        Vv = ti.Vector([self.par[b0 + l, PIDX["V"]] for l in ti.static(range(LANES))])
+        swv = ti.Vector([self.par[b0 + l, PIDX["sw"]] for l in ti.static(range(LANES))])
+        cfv = ti.Vector([self.par[b0 + l, PIDX["cf"]] for l in ti.static(range(LANES))])
+        nr = self.n
+        for p in range(nr):
+            self.R[g, p + HB] = swv * self.grav[p]
+        for l in ti.static(range(LANES)):
+            self.lane_predict(g, l, n)
+        # rail: right-hand side fused with the forward sweep of the banded LU solve
+        y1 = ti.Vector([0.0] * LANES)
+        y2 = ti.Vector([0.0] * LANES)
+        y3 = ti.Vector([0.0] * LANES)
+        gyro = -2.0 * Vv
+        for p in range(nr):
+            acc = self.R[g, p + HB]
+            for j in ti.static(range(NB)):
+                acc += self.Mb[p, j] * self.w1[g, p + j] + (self.Gb[p, j] * gyro) * self.w2[g, p + j]
+                if ti.static(self.winkler):
+                    acc += (self.Wb[p, j] * cfv) * self.w2[g, p + j]
+            if self.fixed[p] != 0:
+                acc = ti.Vector([0.0] * LANES)
+            yy = acc - self.LU[g, p, 2] * y1 - self.LU[g, p, 1] * y2 - self.LU[g, p, 0] * y3
+            self.y[g, p + HB] = yy
+            y3 = y2
+            y2 = y1
+            y1 = yy
+        x1 = ti.Vector([0.0] * LANES)
+        x2 = ti.Vector([0.0] * LANES)
+        x3 = ti.Vector([0.0] * LANES)
+        for pp in range(nr):
+            p = nr - 1 - pp
+            xx = (self.y[g, p + HB] - self.LU[g, p, 4] * x1 - self.LU[g, p, 5] * x2
+                  - self.LU[g, p, 6] * x3) * self.LU[g, p, 3]
+            self.y[g, p + HB] = xx
+            x3 = x2
+            x2 = x1
+            x1 = xx
+        for l in ti.static(range(LANES)):
+            self.lane_contact(g, l, n)
+        # rail: u = u* + Z F, Newmark update, history terms for the next step
+        for p in range(nr):
+            un = self.y[g, p + HB]
+            for k in range(self.nw):
+                un += self.Z[g, k, p] * self.Fv[g, k]
+            q = p + HB
+            an = a0 * (un - self.u[g, q]) - a2 * self.v[g, q] - a3 * self.a[g, q]
+            vn = self.v[g, q] + a6 * self.a[g, q] + a7 * an
+            self.u[g, q] = un
+            self.v[g, q] = vn
+            self.a[g, q] = an
+            self.w1[g, q] = a0 * un + a2 * vn + a3 * an
+            self.w2[g, q] = a1 * un + a4 * vn + a5 * an
+        for l in ti.static(range(LANES)):
+            self.lane_correct(g, l, n)
 
     @ti.kernel
     def advance(self, n0: ti.i32, n1: ti.i32):
-        """Advance every instance from step n0 to n1 (each stops at its own n_total)."""
+        """Advance every group from step n0 to n1 (stops when all its lanes are done)."""
         ti.loop_config(block_dim=1)
-        for b in range(self.B):
-            n_total = self.ipar[b, IIDX["n_total"]]
-            nrows = self.hist.shape[1]
-            for n in range(n0, n1):
-                if n < n_total and self.ipar[b, IIDX["diverged"]] == 0:
-                    self.step(b, n, self.nd, nrows)
-
-
-PARAMS = ("dt V h phi r_rear r_front Ls k1 c1 k2 c2 k3 c3 kbs cbs ms_inv mb_inv gs gb sw cf "
-          "yr_far ys_far yb_far a0 a1 a2 a3 a4 a5 a6 a7 G kH amp lam s_init").split()
-IPARAMS = "contact nvoid n_elem sleepers tensionless rec_start rec_every hi_prev n_total diverged".split()
-PIDX = {k: i for i, k in enumerate(PARAMS)}
-IIDX = {k: i for i, k in enumerate(IPARAMS)}
+        for g in range(self.G):
+            last = 0
+            for l in ti.static(range(LANES)):
+                last = ti.max(last, self.ipar[g * LANES + l, IIDX["n_total"]])
+            for n in range(n0, ti.min(n1, last)):
+                self.step(g, n)

@@ -89,7 +89,7 @@ def build_instance(sc: Scenario) -> Instance:
     num = sc.numerics
     veh = vehicle_system(sc.vehicle)
     mesh = rl.make_mesh(num.element_length, veh.wheel_offsets, num.length_ahead, num.length_behind)
-    bands = rl.rail_bands(sc.track.rail, mesh)
+    bands = _rail_bands(sc.track.rail, mesh)
     speed = sc.speed
     s_init = num.start - num.run_in
     step_len = speed * num.dt
@@ -104,22 +104,68 @@ def build_instance(sc: Scenario) -> Instance:
         ys0=np.zeros(slots), yb0=np.zeros(slots), as0=np.zeros(slots),
         x0=np.zeros(veh.n_dof), F0=veh.static_loads.copy(),
     )
-    _static_start(inst)
+    st = _static_start(inst)
+    inst.u0, inst.sleeper_lo, inst.sleeper_hi = st.u, st.lo, st.hi
+    inst.ys0, inst.yb0, inst.x0, inst.F0 = st.ys.copy(), st.yb.copy(), st.x.copy(), st.F.copy()
+    # accelerations that the moving-frame equations give in the static state at speed V
+    inst.a0_rail = speed * st.acc_rail_v + speed * speed * st.acc_rail_v2
+    inst.as0 = speed * st.acc_sleeper_v
     return inst
 
 
-def _static_start(inst: Instance) -> None:
-    """Static equilibrium of track and vehicle under gravity at t = 0 (speed zero), then the
-    accelerations that the moving-frame equations give in that state (speed V)."""
+_BANDS_CACHE: dict = {}
+
+
+def _rail_bands(rail, mesh) -> rl.RailBands:
+    key = (rail, mesh)
+    if key not in _BANDS_CACHE:
+        _BANDS_CACHE[key] = rl.rail_bands(rail, mesh)
+    return _BANDS_CACHE[key]
+
+
+@dataclass(frozen=True)
+class _StaticState:
+    u: np.ndarray
+    lo: int
+    hi: int
+    ys: np.ndarray
+    yb: np.ndarray
+    x: np.ndarray
+    F: np.ndarray
+    acc_rail_v: np.ndarray  # rail acceleration per unit speed [1/s]
+    acc_rail_v2: np.ndarray  # per unit speed squared [1/m]
+    acc_sleeper_v: np.ndarray  # sleeper slots, per unit speed
+
+
+_STATIC_CACHE: dict = {}
+
+
+def _static_start(inst: Instance) -> _StaticState:
+    """Static equilibrium of track and vehicle under gravity at t = 0 (speed zero), and the
+    accelerations that the moving-frame equations then give, which are linear in V (pad
+    damper and Winkler damper: dy/dt|x = -V y_r) plus quadratic (convective inertia V^2 y_rr).
+
+    Independent of speed and of voids ahead of the segment, so cached: an ensemble pays once.
+    """
+    sc, mesh, tr = inst.scenario, inst.mesh, inst.scenario.track
+    lo, hi = sleepers_in_segment(inst.s_init, tr.sleeper_spacing, mesh.r_rear, mesh.r_front)
+    if not tr.has_sleepers:
+        lo, hi = 0, -1
+    near = tuple(v for v in sc.voids if lo <= v.sleeper <= hi)
+    key = (tr, sc.vehicle, sc.contact, sc.irregularity, mesh, inst.s_init, near)
+    if key not in _STATIC_CACHE:
+        _STATIC_CACHE[key] = _solve_static(inst, lo, hi)
+    return _STATIC_CACHE[key]
+
+
+def _solve_static(inst: Instance, lo: int, hi: int) -> _StaticState:
     sc, mesh, bands, tr = inst.scenario, inst.mesh, inst.bands, inst.scenario.track
     n = mesh.n_dof
     yr_far, ys_far, yb_far = inst.y_far
     sw = 1.0 if tr.self_weight else 0.0
     P = inst.vehicle.static_loads
     kf = tr.winkler_k if tr.kind == "winkler" else 0.0
-    lo, hi = sleepers_in_segment(inst.s_init, tr.sleeper_spacing, mesh.r_rear, mesh.r_front)
-    if not tr.has_sleepers:
-        lo, hi = 0, -1
+    cf = tr.winkler_c if tr.kind == "winkler" else 0.0
     ns = hi - lo + 1
     nb = ns if tr.has_ballast_mass else 0
     N = n + ns + nb
@@ -128,13 +174,13 @@ def _static_start(inst: Instance) -> None:
     if tr.kind != "winkler":  # on Winkler the rail weight and the far-field offset cancel
         f[:n] += sw * GRAVITY * bands.gravity
     pads = [pad_shape(inst, i * tr.sleeper_spacing - inst.s_init) for i in range(lo, hi + 1)]
+    K0 = rl.band_to_dense(bands.stiffness(0.0, kf))
     active = np.ones(ns, dtype=bool)
     for _ in range(20):
         A = np.zeros((N, N))
-        A[:n, :n] = rl.band_to_dense(bands.stiffness(0.0, kf))
+        A[:n, :n] = K0
         rhs = f.copy()
         for k, (d, ny, _) in enumerate(pads):
-            i = lo + k
             js, sl = n + k, slice(d, d + 4)
             A[sl, sl] += tr.k1 * np.outer(ny, ny)
             A[sl, js] -= tr.k1 * ny
@@ -142,7 +188,7 @@ def _static_start(inst: Instance) -> None:
             A[js, js] += tr.k1
             rhs[sl] -= tr.k1 * ny * yr_far
             rhs[js] += tr.k1 * yr_far + sw * tr.m_s * GRAVITY
-            phi, gap, _tl = inst.support_params(i)
+            phi, gap, _tl = inst.support_params(lo + k)
             k2 = tr.k2 * phi * active[k]
             A[js, js] += k2
             rhs[js] += k2 * gap
@@ -151,7 +197,6 @@ def _static_start(inst: Instance) -> None:
                 A[js, jb] -= k2
                 A[jb, js] -= k2
                 A[jb, jb] += k2 + tr.k3 + 2 * tr.k_bs
-                rhs[js] -= 0.0
                 rhs[jb] += sw * tr.m_b * GRAVITY - k2 * gap
                 for nbr in (k - 1, k + 1):
                     if 0 <= nbr < ns:
@@ -175,36 +220,36 @@ def _static_start(inst: Instance) -> None:
             break
         active = new_active
     u = sol[:n]
-    inst.u0 = u
-    inst.sleeper_lo, inst.sleeper_hi = lo, hi
-    for k in range(ns):
-        s = slot_of(lo + k, inst.n_slots)
-        inst.ys0[s], inst.yb0[s] = ys[k], yb[k]
-    # vehicle on the statically deflected rail
-    yw = u[inst.wheel_dofs] + yr_far + inst.contact_compression(P) + inst.roughness(
-        inst.s_init - inst.vehicle.wheel_offsets)
-    nq = inst.vehicle.n_upper
-    inst.x0 = np.concatenate([inst.vehicle.static_upper(yw), yw]) if not inst.vehicle.prescribed \
-        else np.zeros(inst.vehicle.n_dof)
-    inst.F0 = P.copy()
-    # accelerations at t = 0 from the moving-frame equations (v = 0 everywhere)
-    V = inst.speed
-    R = np.zeros(n)
-    R[inst.wheel_dofs] += P
-    if tr.kind != "winkler":
-        R += sw * GRAVITY * bands.gravity
+    ys_slots, yb_slots, as_v = np.zeros(inst.n_slots), np.zeros(inst.n_slots), np.zeros(inst.n_slots)
+    rv = np.zeros(n)  # rail load per unit V in the static state: pad dampers, Winkler damper
     for k, (d, ny, dny) in enumerate(pads):
         s = slot_of(lo + k, inst.n_slots)
-        yr = ny @ u[d : d + 4] + yr_far
-        pad = tr.k1 * (yr - ys[k]) + tr.c1 * (-V * (dny @ u[d : d + 4]))
-        R[d : d + 4] -= ny * pad
-        phi, gap, tl = inst.support_params(lo + k)
-        sup = support_force(ys[k] - yb[k], 0.0, tr.k2, tr.c2, phi, gap, tl)
-        inst.as0[s] = (pad - sup + sw * tr.m_s * GRAVITY) / tr.m_s
-    R -= rl.band_matvec(bands.stiffness(V, kf, tr.winkler_c if tr.kind == "winkler" else 0.0), u)
-    Mf = rl.apply_fixed(bands.M, mesh.fixed_dofs)
-    R[list(mesh.fixed_dofs)] = 0.0
-    inst.a0_rail = rl.band_solve(rl.band_lu(Mf), R)
+        ys_slots[s], yb_slots[s] = ys[k], yb[k]
+        sr = dny @ u[d : d + 4]
+        rv[d : d + 4] += ny * tr.c1 * sr  # pad force -c1 V y_r acts up on the sleeper...
+        as_v[s] = -tr.c1 * sr / tr.m_s  # ... and down on the rail: P = k1(...) - c1 V y_r
+    rv += cf * rl.band_matvec(bands.Wd, u)
+    rv2 = rl.band_matvec(bands.Kc, u)
+    Mlu = _mass_factor(bands, mesh)
+    rhs = np.stack([rv, rv2])
+    rhs[:, list(mesh.fixed_dofs)] = 0.0
+    acc = rl.band_solve(Mlu, rhs)
+    yw = u[inst.wheel_dofs] + yr_far + inst.contact_compression(P) + inst.roughness(
+        inst.s_init - inst.vehicle.wheel_offsets)
+    x = (np.concatenate([inst.vehicle.static_upper(yw), yw]) if not inst.vehicle.prescribed
+         else np.zeros(inst.vehicle.n_dof))
+    return _StaticState(u=u, lo=lo, hi=hi, ys=ys_slots, yb=yb_slots, x=x, F=P.copy(),
+                        acc_rail_v=acc[0], acc_rail_v2=acc[1], acc_sleeper_v=as_v)
+
+
+_MASS_LU: dict = {}
+
+
+def _mass_factor(bands: rl.RailBands, mesh: rl.RailMesh) -> np.ndarray:
+    key = id(bands)
+    if key not in _MASS_LU:
+        _MASS_LU[key] = rl.band_lu(rl.apply_fixed(bands.M, mesh.fixed_dofs))
+    return _MASS_LU[key]
 
 
 def newmark_constants(dt: float, gamma: float, beta: float) -> dict[str, float]:
@@ -223,21 +268,27 @@ def rail_damping_stiffness(inst: Instance) -> tuple[np.ndarray, np.ndarray]:
     return inst.bands.damping(inst.speed, cf), inst.bands.stiffness(inst.speed, kf, cf)
 
 
-def effective_factor(inst: Instance) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """LU of the Newmark effective rail matrix (fixed DOFs constrained), the unit-contact-force
-    responses Z (shape (n_wheels, n_dof)) and the contact compliance S (n_wheels, n_wheels):
-    the compression change of wheel j per unit force at wheel k, rail plus wheel inertia."""
-    num = inst.scenario.numerics
-    c = newmark_constants(num.dt, num.newmark_gamma, num.newmark_beta)
-    C, K = rail_damping_stiffness(inst)
-    keff = rl.apply_fixed(K + c["a0"] * inst.bands.M + c["a1"] * C, inst.mesh.fixed_dofs)
-    lu = rl.band_lu(keff)
-    nw = inst.vehicle.n_wheels
-    e = np.zeros((nw, inst.mesh.n_dof))
-    e[np.arange(nw), inst.wheel_dofs] = 1.0
-    Z = rl.band_solve(lu, e)
-    S = Z[:, inst.wheel_dofs].T.copy()
-    if not inst.vehicle.prescribed:
-        mw = inst.vehicle.mass[inst.vehicle.n_upper :]
-        S += np.diag(1.0 / (c["a0"] * mw))
+def effective_factors(insts: list[Instance]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For instances sharing mesh, rail and wheel layout: LU of each Newmark effective rail
+    matrix (fixed DOFs constrained), shape (B, n, 7); the unit-contact-force responses Z,
+    shape (B, n_wheels, n_dof); the contact compliance S, shape (B, n_wheels, n_wheels): the
+    compression change of wheel j per unit force at wheel k, rail plus wheel inertia."""
+    first = insts[0]
+    keff = []
+    for inst in insts:
+        num = inst.scenario.numerics
+        c = newmark_constants(num.dt, num.newmark_gamma, num.newmark_beta)
+        C, K = rail_damping_stiffness(inst)
+        keff.append(rl.apply_fixed(K + c["a0"] * inst.bands.M + c["a1"] * C, inst.mesh.fixed_dofs))
+    lu = rl.band_lu(np.stack(keff))
+    nw = first.vehicle.n_wheels
+    e = np.zeros((nw, first.mesh.n_dof))
+    e[np.arange(nw), first.wheel_dofs] = 1.0
+    Z = rl.band_solve(lu[:, None], np.broadcast_to(e, (len(insts),) + e.shape))
+    S = np.swapaxes(Z[:, :, first.wheel_dofs], 1, 2).copy()
+    for k, inst in enumerate(insts):
+        if not inst.vehicle.prescribed:
+            num = inst.scenario.numerics
+            a0 = newmark_constants(num.dt, num.newmark_gamma, num.newmark_beta)["a0"]
+            S[k] += np.diag(1.0 / (a0 * inst.vehicle.mass[inst.vehicle.n_upper:]))
     return lu, Z, S

@@ -12,7 +12,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .instance import Instance, build_instance, effective_factor, newmark_constants
+from .instance import Instance, build_instance, effective_factors, newmark_constants
 from .model import GRAVITY, Scenario
 from .results import RunResult
 from .track import slot_of
@@ -29,8 +29,12 @@ def _engine(shape):
 
 
 def _structure_key(inst: Instance):
-    return (inst.mesh, inst.scenario.track.rail, inst.n_slots, inst.vehicle.n_upper,
-            tuple(inst.vehicle.wheel_offsets), inst.vehicle.prescribed)
+    """Instances with equal keys share a kernel batch: same mesh, rail section, wheel
+    layout, track kind and time integration (the Newmark constants are per batch)."""
+    num = inst.scenario.numerics
+    return (inst.mesh, inst.scenario.track.rail, inst.scenario.track.kind, inst.n_slots,
+            inst.vehicle.n_upper, tuple(inst.vehicle.wheel_offsets), inst.vehicle.prescribed,
+            num.dt, num.newmark_gamma, num.newmark_beta)
 
 
 def run(scenario: Scenario) -> RunResult:
@@ -101,18 +105,29 @@ def _n_rec(inst: Instance) -> int:
     return (inst.n_total - inst.rec_start) // inst.scenario.numerics.record_every + 1
 
 
+def _lanes(arr: np.ndarray, G: int) -> np.ndarray:
+    """Per-instance array (Bp, ...) -> lane layout (G, ..., LANES) of the engine."""
+    from .engine import LANES
+
+    return np.ascontiguousarray(np.moveaxis(arr.reshape((G, LANES) + arr.shape[1:]), 1, -1))
+
+
 def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int],
                total: int) -> list[RunResult]:
-    from .engine import IPARAMS, PARAMS
+    from .engine import HB, IPARAMS, LANES, PARAMS, n_groups
 
     t0 = time.perf_counter()
     first = insts[0]
     B = len(insts)
+    G = n_groups(B)
+    Bp = G * LANES
+    padded = insts + [insts[-1]] * (Bp - B)  # idle lanes repeat the last instance
     n, ns = first.mesh.n_dof, first.n_slots
     nq, nw = first.vehicle.n_upper, first.vehicle.n_wheels
     nv = max(len(i.scenario.voids) for i in insts)
     nrec = max(_n_rec(i) for i in insts)
-    eng = _engine((B, n, ns, nq, nw, nv, nrec))
+    winkler = first.scenario.track.kind == "winkler"
+    eng = _engine((B, n, ns, nq, nw, nv, nrec, winkler))
     nd, nv1 = eng.nd, eng.nv
 
     b = first.bands
@@ -126,30 +141,27 @@ def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int
     eng.wdof.from_numpy(first.wheel_dofs.astype(np.int32))
     eng.woff.from_numpy(first.vehicle.wheel_offsets.astype(float))
 
-    par = np.zeros((B, len(PARAMS)))
-    ipar = np.zeros((B, len(IPARAMS)), dtype=np.int32)
-    LU = np.zeros((B, n, 7))
-    Z = np.zeros((B, nw, n))
-    S = np.zeros((B, nw, nw))
-    u = np.zeros((B, n))
-    a = np.zeros((B, n))
-    slot_f = {k: np.zeros((B, ns)) for k in ("ys", "yb", "as_", "phi", "gap")}
-    tl = np.zeros((B, ns), dtype=np.int32)
-    vidx = np.zeros((B, nv1), dtype=np.int32)
-    vphi = np.ones((B, nv1))
-    vgap = np.zeros((B, nv1))
-    Kv = np.zeros((B, nd, nd))
-    Cv = np.zeros((B, nd, nd))
-    minv = np.zeros((B, nd))
-    fg = np.zeros((B, nd))
-    x = np.zeros((B, nd))
-    F = np.zeros((B, nw))
-    for k, inst in enumerate(insts):
+    LU, Z, S = effective_factors(padded)
+    par = np.zeros((Bp, len(PARAMS)))
+    ipar = np.zeros((Bp, len(IPARAMS)), dtype=np.int32)
+    u = np.zeros((Bp, n + 2 * HB))
+    a = np.zeros((Bp, n + 2 * HB))
+    slot_f = {k: np.zeros((Bp, ns)) for k in ("ys", "yb", "as_", "phi", "gap")}
+    tl = np.zeros((Bp, ns), dtype=np.int32)
+    vidx = np.zeros((Bp, nv1), dtype=np.int32)
+    vphi = np.ones((Bp, nv1))
+    vgap = np.zeros((Bp, nv1))
+    Kv = np.zeros((Bp, nd, nd))
+    Cv = np.zeros((Bp, nd, nd))
+    minv = np.zeros((Bp, nd))
+    fg = np.zeros((Bp, nd))
+    x = np.zeros((Bp, nd))
+    F = np.zeros((Bp, nw))
+    for k, inst in enumerate(padded):
         p, ip = _pack(inst)
         par[k] = [p[name] for name in PARAMS]
         ipar[k] = [ip[name] for name in IPARAMS]
-        LU[k], Z[k], S[k] = effective_factor(inst)
-        u[k], a[k] = inst.u0, inst.a0_rail
+        u[k, HB : HB + n], a[k, HB : HB + n] = inst.u0, inst.a0_rail
         slot_f["ys"][k], slot_f["yb"][k], slot_f["as_"][k] = inst.ys0, inst.yb0, inst.as0
         for i in range(inst.sleeper_lo, inst.sleeper_hi + 1):
             s = slot_of(i, ns)
@@ -161,19 +173,27 @@ def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int
         Kv[k], Cv[k], fg[k] = veh.K, veh.C, veh.gravity
         minv[k] = 0.0 if veh.prescribed else 1.0 / veh.mass
         x[k], F[k] = inst.x0, inst.F0
+    c = newmark_constants(first.dt, first.scenario.numerics.newmark_gamma,
+                          first.scenario.numerics.newmark_beta)
     eng.par.from_numpy(par)
     eng.ipar.from_numpy(ipar)
-    eng.LU.from_numpy(LU)
-    eng.Z.from_numpy(Z)
+    eng.LU.from_numpy(_lanes(LU, G))
+    eng.Z.from_numpy(_lanes(Z, G))
     eng.S.from_numpy(S)
-    eng.u.from_numpy(u)
-    eng.v.from_numpy(np.zeros((B, n)))
-    eng.a.from_numpy(a)
+    zeros_rail = np.zeros((G, n + 2 * HB, LANES))
+    eng.u.from_numpy(_lanes(u, G))
+    eng.v.from_numpy(zeros_rail)
+    eng.a.from_numpy(_lanes(a, G))
+    eng.w1.from_numpy(_lanes(c["a0"] * u + c["a3"] * a, G))
+    eng.w2.from_numpy(_lanes(c["a1"] * u + c["a5"] * a, G))
+    eng.R.from_numpy(zeros_rail)
+    eng.y.from_numpy(zeros_rail)
+    eng.Fv.from_numpy(_lanes(F, G))
     eng.ys.from_numpy(slot_f["ys"])
     eng.yb.from_numpy(slot_f["yb"])
     eng.as_.from_numpy(slot_f["as_"])
     for name in ("vs", "vb", "ab", "P", "asn", "abn"):
-        getattr(eng, name).from_numpy(np.zeros((B, ns)))
+        getattr(eng, name).from_numpy(np.zeros((Bp, ns)))
     eng.phi.from_numpy(slot_f["phi"])
     eng.gap.from_numpy(slot_f["gap"])
     eng.tl.from_numpy(tl)
@@ -185,14 +205,15 @@ def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int
     eng.minv.from_numpy(minv)
     eng.fg.from_numpy(fg)
     eng.x.from_numpy(x)
-    eng.xd.from_numpy(np.zeros((B, nd)))
-    eng.xdd.from_numpy(np.zeros((B, nd)))
-    eng.xdp.from_numpy(np.zeros((B, nd)))
+    eng.xd.from_numpy(np.zeros((Bp, nd)))
+    eng.xdd.from_numpy(np.zeros((Bp, nd)))
+    eng.xdp.from_numpy(np.zeros((Bp, nd)))
     eng.F.from_numpy(F)
-    eng.fmax.from_numpy(np.full((B, nw), -np.inf))
-    eng.fmin.from_numpy(np.full((B, nw), np.inf))
-    eng.dmax.from_numpy(np.full(B, -np.inf))
-    eng.vmax.from_numpy(np.full(B, -np.inf))
+    eng.fw.from_numpy(np.zeros((Bp, nw)))
+    eng.fmax.from_numpy(np.full((Bp, nw), -np.inf))
+    eng.fmin.from_numpy(np.full((Bp, nw), np.inf))
+    eng.dmax.from_numpy(np.full(Bp, -np.inf))
+    eng.vmax.from_numpy(np.full(Bp, -np.inf))
     eng.hist.from_numpy(np.full(eng.hist.shape, np.nan))
 
     n_max = max(i.n_total for i in insts)
