@@ -61,11 +61,14 @@ def init(threads: int | None = None, debug: bool | None = None) -> None:
         threads = int(env) if env else (os.cpu_count() or 1)
     if debug is None:
         debug = os.environ.get("TMEM_TAICHI_DEBUG", "") not in ("", "0")
+    extra = {}
+    if os.environ.get("TMEM_TAICHI_CACHE"):  # where compiled kernels are kept between runs
+        extra["offline_cache_file_path"] = os.environ["TMEM_TAICHI_CACHE"]
     ti.init(
         arch=ti.cpu, default_fp=ti.f64, default_ip=ti.i32, cpu_max_num_threads=threads,
         # the default splits a parallel loop of < 1024 iterations onto one thread
         make_cpu_multithreading_loop=False, offline_cache=True, debug=debug,
-        log_level=ti.WARN,
+        log_level=ti.WARN, **extra,
     )
     _initialised.update(threads=threads, debug=debug)
 
@@ -146,6 +149,15 @@ class BatchEngine:
         self.dmax = ti.field(f64, shape=Bp)
         self.vmax = ti.field(f64, shape=Bp)
         self.hist = ti.field(f64, shape=(Bp, max(nrec, 1), nch))
+
+    def nbytes(self) -> int:
+        """Bytes held in this batch's fields."""
+        total = 0
+        for f in vars(self).values():
+            if isinstance(f, ti.Field):
+                m = f.n * f.m if isinstance(f, ti.MatrixField) else 1
+                total += int(np.prod(f.shape)) * m * (8 if f.dtype == ti.f64 else 4)
+        return total
 
     def rail_deflection(self) -> np.ndarray:
         """Rail DOFs u (relative to the far field), shape (B, n): node-ordered [y, psi]."""

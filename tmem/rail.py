@@ -15,7 +15,7 @@ of shear locking and exact for static nodal loads (Friedman & Kosmatka 1993).
     Kc = int rho_A Ny' Ny'^T + rho_I Npsi' Npsi'^T                   -> stiffness -V^2 Kc
 
 (the convective terms integrated by parts; boundary terms cancel between elements and vanish at
-the fixed ends). A continuous Winkler foundation k_f, c_f adds k_f W + c_f W to K, C and the
+the clamped ends, which keeps -2 V G skew: the convective terms neither feed nor drain energy). A continuous Winkler foundation k_f, c_f adds k_f W + c_f W to K, C and the
 convective part of its damper, -c_f V Wd, to K, with W = int Ny Ny^T, Wd = int Ny Ny'^T.
 
 Global DOFs are node-ordered [y_0, psi_0, y_1, psi_1, ...]; every global matrix is banded with
@@ -168,8 +168,11 @@ def band_matvec(band: np.ndarray, x: np.ndarray) -> np.ndarray:
 class RailMesh:
     """Uniform moving mesh of the truncated rail.
 
-    Node k sits at r_k = r_rear + k h. The wheels sit on nodes (``wheel_nodes``). The y-DOFs of
-    the two end nodes are fixed (the truncated rail is clamped in deflection, free in rotation).
+    Node k sits at r_k = r_rear + k h. The wheels sit on nodes (``wheel_nodes``). Both ends of
+    the truncated rail are clamped (deflection and rotation). Clamping the rotation matters:
+    the convective damping -2 V G is skew only up to the boundary terms [w rho_I psi_t] at
+    the ends; with the rotation left free they act as a negative damper of V rho_I on the
+    front rotation, a spurious mode that grows with speed.
     """
 
     h: float
@@ -190,8 +193,8 @@ class RailMesh:
         return self.r_rear + self.n_elem * self.h
 
     @property
-    def fixed_dofs(self) -> tuple[int, int]:
-        return (0, self.n_dof - 2)
+    def fixed_dofs(self) -> tuple[int, int, int, int]:
+        return (0, 1, self.n_dof - 2, self.n_dof - 1)
 
     def node_r(self) -> np.ndarray:
         return self.r_rear + self.h * np.arange(self.n_nodes)

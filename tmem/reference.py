@@ -72,6 +72,7 @@ class _Reference:
         C[v0:, v0:] = veh.C
         K[v0:, v0:] = veh.K
         self.M0, self.C0, self.K0 = M.tocsr(), C.tocsr(), K.tocsr()
+        self.J0 = (self.c["a0"] * self.M0 + self.c["a1"] * self.C0 + self.K0).tocsr()
         self.sw = tr.self_weight
         self.f0 = np.zeros(N)
         if tr.kind != "winkler" and tr.self_weight:
@@ -136,7 +137,7 @@ class _Reference:
                     break
             ak = c["a0"] * (xk - xn) - c["a2"] * vn - c["a3"] * an
             vk = vn + c["a6"] * an + c["a7"] * ak
-            _, _, F = self.residual(xk, vk, ak, s1, lo, hi, need_jac=False)
+            F, _ = self.contact(xk, s1)
             x, v, a = xk, vk, ak
             if not ok and not np.all(np.isfinite(x)):
                 diverged = True
@@ -166,115 +167,108 @@ class _Reference:
             dt=inst.dt, n_steps=n_total, wall_time_s=wall,
         )
 
-    def residual(self, x, v, a, s1, lo, hi, need_jac=True):
-        """Residual M a + f_int(x, v) - f_ext and its Newton Jacobian d/dx."""
+    def contact(self, x, s1):
+        """Contact forces F_j and their tangents dF/d(delta) at the state x."""
+        inst = self.inst
+        F, kc = np.zeros(self.nw), np.zeros(self.nw)
+        if inst.vehicle.prescribed:
+            return inst.vehicle.static_loads.copy(), kc
+        c = inst.scenario.contact
+        for j in range(self.nw):
+            xw = s1 - inst.vehicle.wheel_offsets[j]
+            delta = (x[self.iV + self.nq + j] - (x[self.wdofs[j]] + inst.y_far[0])
+                     - float(inst.roughness(xw)))
+            if delta > 0:
+                if c.kind == "hertz":
+                    F[j], kc[j] = (delta / c.G) ** 1.5, 1.5 * (delta / c.G) ** 0.5 / c.G
+                else:
+                    F[j], kc[j] = c.k_H * delta, c.k_H
+        return F, kc
+
+    def residual(self, x, v, a, s1, lo, hi):
+        """Residual M a + f_int(x, v) - f_ext and its Newton Jacobian d/dx (vectorised over
+        the sleepers in the segment)."""
         inst, tr, c = self.inst, self.tr, self.c
-        n, ns, nw, nq, N = self.n, self.ns, self.nw, self.nq, self.N
+        ns, nq, N = self.ns, self.nq, self.N
         iS, iB, iV = self.iS, self.iB, self.iV
-        yr_far, ys_far, yb_far = inst.y_far
-        V = inst.speed
+        yr_far, _, yb_far = inst.y_far
+        V, a0, a1 = inst.speed, c["a0"], c["a1"]
+        sw = GRAVITY if tr.self_weight else 0.0
         res = self.M0 @ a + self.C0 @ v + self.K0 @ x - self.f0
         rows, cols, vals = [], [], []  # Jacobian entries beyond a0 M + a1 C + K
-
-        def add(r, cc, val):
-            rows.append(r)
-            cols.append(cc)
-            vals.append(val)
-
-        a0, a1 = c["a0"], c["a1"]
         active = np.zeros(ns, dtype=bool)
-        sw = GRAVITY if tr.self_weight else 0.0
-        for i in range(lo, hi + 1):
-            s = self.slot(i)
-            active[s] = True
-            js, jb = iS + s, iB + s
-            e, xi = element_position(i * tr.sleeper_spacing - s1, inst.mesh.r_rear, inst.mesh.h,
-                                     inst.mesh.n_elem)
-            ny, dny = rl.deflection_shape(xi, inst.mesh.h, inst.bands.phi)
-            d = np.arange(2 * e, 2 * e + 4)
+        idx = np.arange(lo, hi + 1)
+        if idx.size:
+            sl = (idx + SLOT_OFFSET * ns) % ns
+            active[sl] = True
+            js, jb = iS + sl, iB + sl
+            z = (idx * tr.sleeper_spacing - s1 - inst.mesh.r_rear) / inst.mesh.h
+            e = np.clip(np.floor(z).astype(int), 0, inst.mesh.n_elem - 1)
+            ny, dny, _, _ = rl.shape_functions(z - e, inst.mesh.h, inst.bands.phi)
+            d = 2 * e[:, None] + np.arange(4)
             # pad (Eq. 1a/1c): P = k1 (y_r - y_s) + c1 (dy_r/dt|x - v_s), dy/dt|x = y_t - V y_r
-            P = tr.k1 * (ny @ x[d] + yr_far - x[js]) + tr.c1 * (ny @ v[d] - V * (dny @ x[d]) - v[js])
-            res[d] += ny * P
+            P = tr.k1 * ((ny * x[d]).sum(1) + yr_far - x[js]) + tr.c1 * (
+                (ny * v[d]).sum(1) - V * (dny * x[d]).sum(1) - v[js])
+            np.add.at(res, d, ny * P[:, None])
             res[js] -= P
             dP_du = tr.k1 * ny + tr.c1 * (a1 * ny - V * dny)
             dP_ds = -(tr.k1 + tr.c1 * a1)
-            for q in range(4):
-                for r in range(4):
-                    add(d[q], d[r], ny[q] * dP_du[r])
-                add(d[q], js, ny[q] * dP_ds)
-                add(js, d[q], -dP_du[q])
-            add(js, js, -dP_ds)
-            # support under the sleeper
-            phi, gap, tl = inst.support_params(i)
-            dd = x[js] - x[jb]
-            ddd = v[js] - v[jb]
+            rows += [np.broadcast_to(d[:, :, None], (len(idx), 4, 4)), d, np.broadcast_to(
+                js[:, None], d.shape), js]
+            cols += [np.broadcast_to(d[:, None, :], (len(idx), 4, 4)), np.broadcast_to(
+                js[:, None], d.shape), d, js]
+            vals += [ny[:, :, None] * dP_du[:, None, :], ny * dP_ds, -dP_du,
+                     np.full(len(idx), -dP_ds)]
+            # support under each sleeper
+            phi, gap, tl = (np.array(t) for t in zip(*(inst.support_params(i) for i in idx)))
+            dd, ddd = x[js] - x[jb], v[js] - v[jb]
             f = phi * (tr.k2 * dd + tr.c2 * ddd)
             kt = phi * (tr.k2 + a1 * tr.c2)
-            if tl:
-                f_try = phi * (tr.k2 * (dd - gap) + tr.c2 * ddd)
-                if dd > gap and f_try > 0:
-                    f = f_try
-                else:
-                    f, kt = 0.0, 0.0
-            res[js] += f - sw * tr.m_s
-            res[js] += tr.m_s * a[js]
-            add(js, js, kt + a0 * tr.m_s)
-            add(js, jb, -kt)
+            f_try = phi * (tr.k2 * (dd - gap) + tr.c2 * ddd)
+            on = (dd > gap) & (f_try > 0)
+            f = np.where(tl, np.where(on, f_try, 0.0), f)
+            kt = np.where(tl & ~on, 0.0, kt)
+            res[js] += f - sw * tr.m_s + tr.m_s * a[js]
+            rows += [js, js]
+            cols += [js, jb]
+            vals += [kt + a0 * tr.m_s, -kt]
             if self.ballasted:
+                left, right = idx > lo, idx < hi
+                jl = iB + (idx - 1 + SLOT_OFFSET * ns) % ns
+                jr = iB + (idx + 1 + SLOT_OFFSET * ns) % ns
+                ybl, vbl = np.where(left, x[jl], yb_far), np.where(left, v[jl], 0.0)
+                ybr, vbr = np.where(right, x[jr], yb_far), np.where(right, v[jr], 0.0)
                 yb, vb = x[jb], v[jb]
-                fb = -f + tr.k3 * yb + tr.c3 * vb - sw * tr.m_b + tr.m_b * a[jb]
-                add(jb, jb, kt + tr.k3 + a1 * tr.c3 + a0 * tr.m_b)
-                add(jb, js, -kt)
-                for nb in (i - 1, i + 1):
-                    if lo <= nb <= hi:
-                        jn = iB + self.slot(nb)
-                        ybn, vbn = x[jn], v[jn]
-                        add(jb, jn, -(tr.k_bs + a1 * tr.c_bs))
-                    else:
-                        ybn, vbn = yb_far, 0.0
-                    fb += tr.k_bs * (yb - ybn) + tr.c_bs * (vb - vbn)
-                    add(jb, jb, tr.k_bs + a1 * tr.c_bs)
-                res[jb] += fb
-        # inactive slots and the two-layer track's ballast: frozen (identity rows)
-        frozen = [iS + s for s in range(ns) if not active[s]]
-        frozen += [iB + s for s in range(ns) if not (active[s] and self.ballasted)]
-        # contact
-        F = np.zeros(nw)
-        for j in range(nw):
-            dj = self.wdofs[j]
-            if inst.vehicle.prescribed:
-                F[j] = inst.vehicle.static_loads[j]
-                res[dj] -= F[j]
-                continue
-            jw = iV + nq + j
-            xw = s1 - inst.vehicle.wheel_offsets[j]
-            delta = x[jw] - (x[dj] + yr_far) - float(inst.roughness(xw))
-            if delta > 0:
-                if inst.scenario.contact.kind == "hertz":
-                    G = inst.scenario.contact.G
-                    F[j] = (delta / G) ** 1.5
-                    kc = 1.5 * (delta / G) ** 0.5 / G
-                else:
-                    F[j] = inst.scenario.contact.k_H * delta
-                    kc = inst.scenario.contact.k_H
-            else:
-                kc = 0.0
-            res[dj] -= F[j]
-            res[jw] += F[j]
-            add(dj, jw, -kc)
-            add(dj, dj, kc)
-            add(jw, jw, kc)
-            add(jw, dj, -kc)
+                # Eq. 1d
+                res[jb] += (-f + tr.k3 * yb + tr.c3 * vb + tr.k_bs * (2 * yb - ybl - ybr)
+                            + tr.c_bs * (2 * vb - vbl - vbr) - sw * tr.m_b + tr.m_b * a[jb])
+                ks = tr.k_bs + a1 * tr.c_bs
+                rows += [jb, jb, jb[left], jb[right]]
+                cols += [jb, js, jl[left], jr[right]]
+                vals += [kt + tr.k3 + a1 * tr.c3 + a0 * tr.m_b + 2 * ks, -kt,
+                         np.full(left.sum(), -ks), np.full(right.sum(), -ks)]
+        F, kc = self.contact(x, s1)
+        dj = self.wdofs
+        res[dj] -= F
+        if not inst.vehicle.prescribed:
+            jw = iV + nq + np.arange(self.nw)
+            res[jw] += F
+            rows += [dj, dj, jw, jw]
+            cols += [jw, dj, jw, dj]
+            vals += [-kc, kc, kc, -kc]
+        # frozen DOFs (identity rows): inactive slots, the two-layer track's ballast, the
+        # vehicle of a prescribed load, the fixed rail ends
+        frozen = np.zeros(N, dtype=bool)
+        frozen[iS:iS + ns] = ~active
+        frozen[iB:iB + ns] = ~(active & self.ballasted)
         if inst.vehicle.prescribed:
-            frozen += list(range(iV, N))
-        frozen += list(inst.mesh.fixed_dofs)
+            frozen[iV:] = True
+        frozen[list(inst.mesh.fixed_dofs)] = True
         res[frozen] = 0.0
-        if not need_jac:
-            return res, None, F
-        jac = (a0 * self.M0 + a1 * self.C0 + self.K0
-               + sp.csr_matrix((vals, (rows, cols)), shape=(N, N))).tolil()
-        # (sleeper and ballast inertia entered through ``add``); frozen rows -> identity
-        for p in frozen:
-            jac.rows[p] = [p]
-            jac.data[p] = [1.0]
-        return res, jac.tocsr(), F
+        extra = sp.csr_matrix((np.concatenate([np.ravel(t) for t in vals]),
+                               (np.concatenate([np.ravel(t) for t in rows]),
+                                np.concatenate([np.ravel(t) for t in cols]))), shape=(N, N)) \
+            if rows else sp.csr_matrix((N, N))
+        keep = sp.diags((~frozen).astype(float))
+        jac = keep @ (self.J0 + extra) + sp.diags(frozen.astype(float))
+        return res, jac, F

@@ -18,6 +18,7 @@ from .results import RunResult
 from .track import slot_of
 
 _ENGINES: dict = {}
+timing: dict = {}  # of the last kernel batch: setup_s, kernel_s, instance_steps, engine_bytes
 
 
 def _engine(shape):
@@ -43,11 +44,13 @@ def run(scenario: Scenario) -> RunResult:
 
 
 def run_batch(scenarios: Sequence[Scenario], progress: Callable[[int, int], None] | None = None,
-              chunk_steps: int = 4096, batch_size: int | None = None) -> list[RunResult]:
+              chunk_steps: int = 4096, batch_size: int | None = None,
+              record: bool = True) -> list[RunResult]:
     """Simulate every scenario; returns results in input order.
 
     progress(done, total) is called between kernel chunks with instance-steps done/total.
     ``batch_size`` caps the instances per kernel batch (default: all of a group at once).
+    ``record=False`` keeps only the passage statistics (no series): what ensembles need.
     """
     insts = [build_instance(sc) for sc in scenarios]
     groups: dict = {}
@@ -60,7 +63,8 @@ def run_batch(scenarios: Sequence[Scenario], progress: Callable[[int, int], None
         bs = batch_size or len(idx)
         for c in range(0, len(idx), bs):
             part = idx[c : c + bs]
-            res = _run_group([insts[k] for k in part], progress, chunk_steps, done, total)
+            res = _run_group([insts[k] for k in part], progress, chunk_steps, done, total,
+                             record)
             for k, r in zip(part, res):
                 out[k] = r
     return out  # type: ignore[return-value]
@@ -101,7 +105,9 @@ def _pack(inst: Instance) -> tuple[dict, dict]:
     return par, ipar
 
 
-def _n_rec(inst: Instance) -> int:
+def _n_rec(inst: Instance, record: bool = True) -> int:
+    if not record:
+        return 0
     return (inst.n_total - inst.rec_start) // inst.scenario.numerics.record_every + 1
 
 
@@ -113,7 +119,7 @@ def _lanes(arr: np.ndarray, G: int) -> np.ndarray:
 
 
 def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int],
-               total: int) -> list[RunResult]:
+               total: int, record: bool = True) -> list[RunResult]:
     from .engine import HB, IPARAMS, LANES, PARAMS, n_groups
 
     t0 = time.perf_counter()
@@ -125,7 +131,7 @@ def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int
     n, ns = first.mesh.n_dof, first.n_slots
     nq, nw = first.vehicle.n_upper, first.vehicle.n_wheels
     nv = max(len(i.scenario.voids) for i in insts)
-    nrec = max(_n_rec(i) for i in insts)
+    nrec = max(_n_rec(i, record) for i in insts)
     winkler = first.scenario.track.kind == "winkler"
     eng = _engine((B, n, ns, nq, nw, nv, nrec, winkler))
     nd, nv1 = eng.nd, eng.nv
@@ -217,6 +223,7 @@ def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int
     eng.hist.from_numpy(np.full(eng.hist.shape, np.nan))
 
     n_max = max(i.n_total for i in insts)
+    t_kernel = time.perf_counter()
     for n0 in range(0, n_max, chunk_steps):
         n1 = min(n0 + chunk_steps, n_max)
         eng.advance(n0, n1)
@@ -224,6 +231,9 @@ def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int
             done[0] += sum(max(0, min(n1, i.n_total) - n0) for i in insts)
             progress(done[0], total)
     wall = time.perf_counter() - t0
+    timing.update(setup_s=t_kernel - t0, kernel_s=time.perf_counter() - t_kernel,
+                  instance_steps=sum(i.n_total for i in insts), engine_bytes=eng.nbytes(),
+                  batch=B)
 
     hist = eng.hist.to_numpy()
     fmax, fmin = eng.fmax.to_numpy(), eng.fmin.to_numpy()
@@ -231,7 +241,7 @@ def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int
     ip = eng.ipar.to_numpy()
     out = []
     for k, inst in enumerate(insts):
-        nr = _n_rec(inst)
+        nr = _n_rec(inst, record)
         rows = inst.rec_start + np.arange(nr) * inst.scenario.numerics.record_every
         t = rows * inst.dt
         h = hist[k, :nr]

@@ -1,0 +1,76 @@
+"""The moving-frame Timoshenko element and the global rail matrices."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from tmem import rail as rl
+from tmem.model import Rail
+
+RAIL = Rail(rho_A=60.64, EI=6.7557e6, kappa_GA=0.4 * 2.1e11 / 2.6 * 60.64 / 7850,
+            rho_I=7850 * 6.7557e6 / 2.1e11)
+
+
+@pytest.mark.parametrize("h", [0.1, 0.25, 0.6])
+def test_element_exact_for_static_tip_load(h):
+    """The interdependent element is exact in statics: a cantilever of one element deflects
+    P h^3 / 3EI + P h / kappa_GA and rotates P h^2 / 2EI under a tip load (no locking even
+    where shear dominates, Phi = 12 EI / (kappa GA h^2) up to ~27)."""
+    em = rl.element_matrices(RAIL, h)
+    y, psi = np.linalg.solve(em.K[2:, 2:], [1e5, 0.0])
+    assert y == pytest.approx(1e5 * h**3 / (3 * RAIL.EI) + 1e5 * h / RAIL.kappa_GA, rel=1e-12)
+    assert psi == pytest.approx(1e5 * h**2 / (2 * RAIL.EI), rel=1e-12)
+
+
+def test_mass_matrix_carries_the_rail_mass():
+    """Consistent mass: a rigid translation of an element has kinetic mass rho_A h."""
+    em = rl.element_matrices(RAIL, 0.25)
+    t = np.array([1.0, 0.0, 1.0, 0.0])
+    assert t @ em.M @ t == pytest.approx(RAIL.rho_A * 0.25, rel=1e-12)
+
+
+def test_convective_damping_is_skew_on_the_clamped_mesh():
+    """The convective (gyroscopic) damping -2 V G and the Winkler damper's convective part
+    are skew on the free DOFs once both ends are clamped: they neither feed nor drain energy.
+    (With the end rotations free, G + G^T = rho_I at the front rotation: a negative damper.)"""
+    mesh = rl.make_mesh(0.2, np.zeros(1), 10, 10)
+    b = rl.rail_bands(RAIL, mesh)
+    free = [i for i in range(mesh.n_dof) if i not in mesh.fixed_dofs]
+    for band in (b.G, b.Wd):
+        a = rl.band_to_dense(band)[np.ix_(free, free)]
+        assert np.abs(a + a.T).max() < 1e-12 * np.abs(a).max()
+
+
+@pytest.mark.parametrize("speed", [89.0, 630.0, 945.0])
+def test_moving_frame_rail_has_no_growing_mode(speed):
+    """Undamped moving-frame rail on a Winkler foundation below its critical speed
+    (~1050 m/s): every eigenvalue of M u'' + C(V) u' + K(V) u = 0 has Re <= 0 (up to
+    round-off), so nothing in the discretisation grows by itself."""
+    mesh = rl.make_mesh(0.2, np.zeros(1), 10, 10)
+    b = rl.rail_bands(RAIL, mesh)
+    free = [i for i in range(mesh.n_dof) if i not in mesh.fixed_dofs]
+    sub = np.ix_(free, free)
+    M = rl.band_to_dense(b.M)[sub]
+    C = rl.band_to_dense(b.damping(speed))[sub]
+    K = rl.band_to_dense(b.stiffness(speed, k_f=2e8))[sub]
+    n = len(free)
+    A = np.block([[np.zeros((n, n)), np.eye(n)],
+                  [-np.linalg.solve(M, K), -np.linalg.solve(M, C)]])
+    lam = sla.eigvals(A)
+    assert lam.real.max() < 1e-6 * np.abs(lam).max()
+
+
+def test_band_lu_solves_the_newmark_matrix():
+    """The pivot-free banded LU of the (nonsymmetric) effective matrix solves it to
+    round-off, against a dense solve."""
+    mesh = rl.make_mesh(0.25, np.array([0.0, 2.5, 18.0, 20.5]), 15, 15)
+    b = rl.rail_bands(RAIL, mesh)
+    dt = 2e-5
+    A = rl.apply_fixed(b.stiffness(88.9) + b.M / (0.25 * dt**2) + 2 / dt * b.damping(88.9),
+                       mesh.fixed_dofs)
+    x = np.random.default_rng(1).standard_normal(mesh.n_dof)
+    sol = rl.band_solve(rl.band_lu(A), x)
+    np.testing.assert_allclose(sol, np.linalg.solve(rl.band_to_dense(A), x), rtol=1e-9,
+                               atol=1e-9 * np.abs(sol).max())

@@ -1,0 +1,73 @@
+"""Cross-method agreement: the Taichi batch (explicit-implicit, banded, lanes) against the
+single-instance reference path (all-implicit Newmark + Newton on the assembled sparse
+system). Both discretise the same equations; only the time integration differs, so the
+difference is the two integrators' time-discretisation error, which must be small at the
+step used here."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tmem.reference import run_reference
+from tmem.scenario import load_scenario
+from tmem.simulate import run_batch
+
+CASE1 = Path(__file__).resolve().parent.parent / "scenarios" / "paper_4_2_case1.toml"
+
+# A shortened case 1 (all four wheels cross the hanging sleeper at x = 0 while recording):
+# segment front at t = 0 is -3 - 8 + 10 = -1 m < 0; the last wheel reaches -3 + 24 - 20.5.
+SHORT = ["numerics.run_in_m=8", "numerics.start_m=-3", "numerics.passage_m=24",
+         "numerics.length_ahead_m=10", "numerics.length_behind_m=10",
+         "numerics.element_length_m=0.5", "numerics.dt_s=4e-5"]
+
+
+def _pair(overrides):
+    sc, _ = load_scenario(CASE1, SHORT + overrides)
+    (fast,) = run_batch([sc])
+    ref = run_reference(sc)
+    return fast, ref
+
+
+@pytest.fixture(scope="module")
+def case1_pair():
+    return _pair([])
+
+
+def test_peak_contact_force_matches_reference_at_320kmh(case1_pair):
+    """10-DOF vehicle over one fully hanging sleeper at 320 km/h: the batch's peak contact
+    force (each wheel) is within 0.5 % of the reference path's."""
+    fast, ref = case1_pair
+    assert not fast.diverged and not ref.diverged
+    rel = np.abs(fast.max_contact_force / ref.max_contact_force - 1.0)
+    assert rel.max() < 5e-3, rel
+    # the void really raises the force: this is not a smooth-track comparison
+    assert fast.daf.max() > 1.2
+
+
+def test_contact_force_series_match_reference(case1_pair):
+    """The whole contact-force history agrees, not only the peak: within 1 % of the static
+    wheel load at every recorded step, and the minimum force within 1 %."""
+    fast, ref = case1_pair
+    err = np.abs(fast.contact_force - ref.contact_force).max()
+    assert err < 0.01 * fast.static_wheel_load[0], err
+    np.testing.assert_allclose(fast.min_contact_force, ref.min_contact_force, rtol=1e-2)
+    np.testing.assert_allclose(fast.max_void_sleeper_displacement,
+                               ref.max_void_sleeper_displacement, rtol=1e-2)
+
+
+def test_gap_partial_loss_self_weight_match_reference():
+    """The nonlinear supports agree too: a void with a 0.3 mm gap and a half-lost support
+    next to a fully hanging sleeper, tensionless ballast everywhere, track self-weight on,
+    250 km/h: peaks within 0.5 %, and the gap sleeper's largest displacement within 1 %."""
+    fast, ref = _pair([
+        "speed_kmh=250", "track.self_weight=true", "track.tensionless_ballast=true",
+        "voids=[{sleeper=-1, loss=1.0}, {sleeper=0, loss=0.5, gap_m=3e-4}]",
+    ])
+    assert not fast.diverged and not ref.diverged
+    rel = np.abs(fast.max_contact_force / ref.max_contact_force - 1.0)
+    assert rel.max() < 5e-3, rel
+    np.testing.assert_allclose(np.nanmax(fast.void_sleeper_displacement, axis=0),
+                               np.nanmax(ref.void_sleeper_displacement, axis=0), rtol=1e-2)

@@ -1,0 +1,137 @@
+"""Throughput of the Taichi batch against the single-instance reference path.
+
+Case: the paper's 10-DOF vehicle on the 3-layer ballasted track (Tables 2-3), one hanging
+sleeper, 320 km/h, the bundled scenario's converged numerics (dt, element length, segment).
+Every instance runs the same number of steps (``--steps``); the run length is shortened
+for timing only (the void is then not reached, which costs the same per step).
+
+Prints, measured in this one run:
+- instance-steps per second of the Taichi batch for each batch size B (kernel time, warm),
+  and including the per-batch setup (factorisation, packing);
+- the reference path's steps per second (NumPy/SciPy, all-implicit Newmark + Newton);
+- their ratio per B, the cost per instance-step relative to B = 256, memory per instance;
+- compile time of the kernel, cold (empty offline cache) and warm, in fresh processes.
+
+    python tools/bench.py [--batches 1,64,256,1024,4096] [--steps 2000] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from tmem.scenario import load_scenario  # noqa: E402
+
+CASE = ROOT / "scenarios" / "paper_4_2_case1.toml"
+
+
+def bench_scenario(steps: int, speed_kmh: float = 320.0):
+    sc, _ = load_scenario(CASE, [f"speed_kmh={speed_kmh}"])
+    num = sc.numerics
+    dist = steps * sc.speed * num.dt
+    # timing only: run_in + passage = exactly ``steps`` steps
+    return dataclasses.replace(sc, numerics=dataclasses.replace(num, run_in=0.0, passage=dist))
+
+
+def time_taichi(B: int, steps: int) -> dict:
+    from tmem import simulate
+
+    scs = [bench_scenario(steps)] * B
+    # statistics only, no series: the ensemble mode
+    simulate.run_batch(scs, record=False)  # compile (or load from the offline cache)
+    t = time.perf_counter()
+    simulate.run_batch(scs, record=False)
+    wall = time.perf_counter() - t
+    tm = dict(simulate.timing)
+    n = tm["instance_steps"]
+    return dict(B=B, kernel_s=tm["kernel_s"], setup_s=tm["setup_s"], wall_s=wall,
+                steps_per_s=n / tm["kernel_s"], steps_per_s_with_setup=n / wall,
+                bytes_per_instance=tm["engine_bytes"] / B)
+
+
+def time_reference(steps: int) -> dict:
+    from tmem.reference import run_reference
+
+    sc = bench_scenario(steps)
+    t = time.perf_counter()
+    r = run_reference(sc, max_steps=steps)
+    wall = time.perf_counter() - t
+    return dict(steps=r.n_steps, wall_s=wall, steps_per_s=r.n_steps / wall)
+
+
+_COMPILE_PROBE = """
+import os, sys, time
+sys.path.insert(0, {root!r}); sys.path.insert(0, {tools!r})
+t0 = time.perf_counter()
+from bench import bench_scenario
+from tmem import simulate
+scs = [bench_scenario(50)] * 64
+t1 = time.perf_counter(); simulate.run_batch(scs, record=False); t2 = time.perf_counter()
+simulate.run_batch(scs, record=False); t3 = time.perf_counter()
+print((t2 - t1) - (t3 - t2))
+"""
+
+
+def compile_times() -> dict:
+    code = _COMPILE_PROBE.format(root=str(ROOT), tools=str(ROOT / "tools"))
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, TMEM_TAICHI_CACHE=cache, ENABLE_TAICHI_HEADER_PRINT="False")
+        for label in ("cold", "warm"):
+            r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                               text=True, check=True)
+            out[f"compile_{label}_s"] = float(r.stdout.strip().splitlines()[-1])
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--batches", default="1,64,256,1024,4096")
+    ap.add_argument("--steps", type=int, default=2000, help="steps per instance")
+    ap.add_argument("--ref-steps", type=int, default=300, help="steps of the reference path")
+    ap.add_argument("--no-compile", action="store_true", help="skip the compile-time probe")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    batches = [int(b) for b in args.batches.split(",")]
+
+    ref = time_reference(args.ref_steps)
+    rows = [time_taichi(B, args.steps) for B in batches]
+    base = next((r for r in rows if r["B"] == 256), rows[0])
+    for r in rows:
+        r["ratio"] = r["steps_per_s"] / ref["steps_per_s"]
+        r["cost_vs_B256"] = base["steps_per_s"] / r["steps_per_s"]
+    comp = {} if args.no_compile else compile_times()
+    sc = bench_scenario(args.steps)
+    report = dict(
+        case=dict(scenario=str(CASE.relative_to(ROOT)), speed_kmh=320.0, dt_s=sc.numerics.dt,
+                  element_length_m=sc.numerics.element_length, steps=args.steps,
+                  threads=os.environ.get("TMEM_THREADS", str(os.cpu_count()))),
+        reference=ref, taichi=rows, **comp)
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return
+    print(f"reference path (NumPy/SciPy): {ref['steps_per_s']:.1f} steps/s "
+          f"({ref['steps']} steps in {ref['wall_s']:.1f} s)")
+    print(f"{'B':>6} {'inst-steps/s':>13} {'w/ setup':>10} {'ratio':>8} {'cost/B256':>9} "
+          f"{'kB/inst':>8}")
+    for r in rows:
+        print(f"{r['B']:>6} {r['steps_per_s']:>13.0f} {r['steps_per_s_with_setup']:>10.0f} "
+              f"{r['ratio']:>8.0f} {r['cost_vs_B256']:>9.2f} {r['bytes_per_instance'] / 1e3:>8.1f}")
+    if comp:
+        print(f"compile: cold {comp['compile_cold_s']:.1f} s, warm {comp['compile_warm_s']:.1f} s")
+
+
+if __name__ == "__main__":
+    main()
