@@ -14,6 +14,7 @@ os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
 import contextlib  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
+import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Annotated, Optional  # noqa: E402
 
@@ -111,6 +112,105 @@ def _print_summary(name: str, resolved: dict, summary: dict, out: Path) -> None:
     typer.echo(f"DAF                {_fmt(summary['daf'])} (per wheel: {per_wheel})")
     typer.echo(f"contact lost       {'yes' if summary['contact_lost'] else 'no'}")
     typer.echo(f"written            {out / 'timeseries.parquet'}, {out / 'summary.json'}")
+
+
+def _bundled(name: str) -> Path:
+    """A scenario shipped with tmem (installed as package data, or in a source checkout)."""
+    try:
+        from importlib.resources import files
+
+        path = Path(str(files("tmem.scenarios") / name))
+        if path.exists():
+            return path
+    except (ModuleNotFoundError, TypeError):
+        pass
+    return Path(__file__).resolve().parent.parent / "scenarios" / name
+
+
+@app.command()
+def montecarlo(
+    scenario: Annotated[Optional[Path], typer.Argument(
+        help="Monte Carlo scenario TOML (default: the bundled montecarlo_default.toml).")] = None,
+    samples: Annotated[Optional[int], typer.Option("--samples", help="Number of samples.")] = None,
+    seed: Annotated[Optional[int], typer.Option("--seed", help="Root random seed.")] = None,
+    batch: Annotated[Optional[int], typer.Option(
+        "--batch", help="Samples per kernel batch and checkpoint file.")] = None,
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")] = Path(
+        "tmem_montecarlo"),
+    resume: Annotated[bool, typer.Option(
+        "--resume", help="Complete an interrupted run in --out (finished batches are kept).")] = False,
+    set_: Annotated[Optional[list[str]], typer.Option(
+        "--set", help="Override a scenario key, dotted.key=value (value read as TOML).")] = None,
+    json_out: Annotated[bool, typer.Option("--json", help="Print the summary as JSON only.")] = False,
+) -> None:
+    """DAF statistics over random void patterns and speeds (the main job).
+
+    Writes samples.parquet (one row per sample), summary.json and PNG plots into --out;
+    prints a readable summary. Interrupt with Ctrl-C and complete later with --resume.
+    """
+    from .campaign import CampaignError, finalize, prepare, run as run_campaign
+
+    path = scenario or _bundled("montecarlo_default.toml")
+    overrides = list(set_ or ())
+    for flag, value in (("samples", samples), ("seed", seed), ("batch_size", batch)):
+        if value is not None:
+            overrides.append(f"montecarlo.{flag}={value}")
+    try:
+        base, spec, resolved, meta = prepare(path, overrides, out, resume)
+    except (ScenarioError, CampaignError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(code=2) from None
+
+    interrupted = False
+    with (_stdout_to_stderr() if json_out else contextlib.nullcontext()):
+        if json_out:
+            progress = None
+            bar = contextlib.nullcontext()
+        else:
+            bar, progress = _progress_bar(spec.samples)
+        with bar:
+            try:
+                run_campaign(base, spec, resolved, meta, out, progress=progress)
+            except KeyboardInterrupt:
+                interrupted = True
+        summary = finalize(out, spec, meta)
+    if json_out:
+        typer.echo(json.dumps(summary, default=str))
+    else:
+        from .stats import format_summary
+
+        if summary.get("n"):
+            typer.echo(format_summary(summary))
+        typer.echo(f"written            {out / 'samples.parquet'}, {out / 'summary.json'}, plots")
+    if summary.get("diverged"):
+        typer.echo(f"warning: {summary['diverged']} sample(s) diverged and were excluded: "
+                   f"ids {summary['diverged_sample_ids'][:10]}", err=True)
+    if interrupted:
+        typer.echo(f"interrupted: {summary['samples_done']} of {spec.samples} samples done; "
+                   f"complete the run with --resume --out {out}", err=True)
+        raise typer.Exit(code=130)
+
+
+def _progress_bar(total: int):
+    """A rich progress bar on stderr: samples done, samples/s, ETA."""
+    from rich.console import Console
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                               TimeElapsedColumn, TimeRemainingColumn)
+
+    prog = Progress(TextColumn("samples"), BarColumn(), MofNCompleteColumn(),
+                    TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TextColumn("ETA"),
+                    TimeRemainingColumn(), console=Console(stderr=True), transient=False)
+    task = prog.add_task("montecarlo", total=total, rate="")
+    t0 = [None, 0]
+
+    def update(done: int, total_: int) -> None:
+        now = time.perf_counter()
+        if t0[0] is None:
+            t0[0], t0[1] = now, done
+        rate = (done - t0[1]) / (now - t0[0]) if now > t0[0] and done > t0[1] else 0.0
+        prog.update(task, completed=done, rate=f"{rate:.1f} samples/s" if rate else "")
+
+    return prog, update
 
 
 def main() -> None:

@@ -492,7 +492,7 @@ class BatchEngine:
         nr = self.n
         for p in range(nr):
             self.R[g, p + HB] = swv * self.grav[p]
-        for l in ti.static(range(LANES)):
+        for l in range(LANES):
             self.lane_predict(g, l, n)
         # rail: right-hand side fused with the forward sweep of the banded LU solve
         y1 = ti.Vector([0.0] * LANES)
@@ -523,7 +523,7 @@ class BatchEngine:
             x3 = x2
             x2 = x1
             x1 = xx
-        for l in ti.static(range(LANES)):
+        for l in range(LANES):
             self.lane_contact(g, l, n)
         # rail: u = u* + Z F, Newmark update, history terms for the next step
         for p in range(nr):
@@ -538,14 +538,15 @@ class BatchEngine:
             self.a[g, q] = an
             self.w1[g, q] = a0 * un + a2 * vn + a3 * an
             self.w2[g, q] = a1 * un + a4 * vn + a5 * an
-        for l in ti.static(range(LANES)):
+        for l in range(LANES):
             self.lane_correct(g, l, n)
 
     @ti.kernel
-    def advance(self, n0: ti.i32, n1: ti.i32):
-        """Advance every group from step n0 to n1 (stops when all its lanes are done)."""
+    def advance(self, n0: ti.i32, n1: ti.i32, groups: ti.i32):
+        """Advance the first ``groups`` groups from step n0 to n1 (a group stops when all its
+        lanes are done)."""
         ti.loop_config(block_dim=1)
-        for g in range(self.G):
+        for g in range(groups):
             last = 0
             for l in ti.static(range(LANES)):
                 last = ti.max(last, self.ipar[g * LANES + l, IIDX["n_total"]])

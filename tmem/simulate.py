@@ -111,6 +111,12 @@ def _n_rec(inst: Instance, record: bool = True) -> int:
     return (inst.n_total - inst.rec_start) // inst.scenario.numerics.record_every + 1
 
 
+def _capacity(n: int, minimum: int) -> int:
+    """Round a batch dimension up to a power of two: batches of similar size share one
+    compiled kernel (field shapes are compile-time constants)."""
+    return max(minimum, 1 << max(0, int(n - 1).bit_length()))
+
+
 def _lanes(arr: np.ndarray, G: int) -> np.ndarray:
     """Per-instance array (Bp, ...) -> lane layout (G, ..., LANES) of the engine."""
     from .engine import LANES
@@ -125,15 +131,18 @@ def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int
     t0 = time.perf_counter()
     first = insts[0]
     B = len(insts)
-    G = n_groups(B)
+    g_active = n_groups(B)
+    cap = _capacity(B, LANES)
+    G = n_groups(cap)
     Bp = G * LANES
     padded = insts + [insts[-1]] * (Bp - B)  # idle lanes repeat the last instance
     n, ns = first.mesh.n_dof, first.n_slots
     nq, nw = first.vehicle.n_upper, first.vehicle.n_wheels
-    nv = max(len(i.scenario.voids) for i in insts)
+    nv = _capacity(max(len(i.scenario.voids) for i in insts), 8)
     nrec = max(_n_rec(i, record) for i in insts)
+    nrec = _capacity(nrec, 1) if nrec else 0
     winkler = first.scenario.track.kind == "winkler"
-    eng = _engine((B, n, ns, nq, nw, nv, nrec, winkler))
+    eng = _engine((cap, n, ns, nq, nw, nv, nrec, winkler))
     nd, nv1 = eng.nd, eng.nv
 
     b = first.bands
@@ -147,7 +156,10 @@ def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int
     eng.wdof.from_numpy(first.wheel_dofs.astype(np.int32))
     eng.woff.from_numpy(first.vehicle.wheel_offsets.astype(float))
 
-    LU, Z, S = effective_factors(padded)
+    LU, Z, S = effective_factors(padded[: g_active * LANES])
+    LU = np.concatenate([LU, np.repeat(LU[-1:], Bp - len(LU), axis=0)])
+    Z = np.concatenate([Z, np.repeat(Z[-1:], Bp - len(Z), axis=0)])
+    S = np.concatenate([S, np.repeat(S[-1:], Bp - len(S), axis=0)])
     par = np.zeros((Bp, len(PARAMS)))
     ipar = np.zeros((Bp, len(IPARAMS)), dtype=np.int32)
     u = np.zeros((Bp, n + 2 * HB))
@@ -226,14 +238,14 @@ def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int
     t_kernel = time.perf_counter()
     for n0 in range(0, n_max, chunk_steps):
         n1 = min(n0 + chunk_steps, n_max)
-        eng.advance(n0, n1)
+        eng.advance(n0, n1, g_active)
         if progress is not None:
             done[0] += sum(max(0, min(n1, i.n_total) - n0) for i in insts)
             progress(done[0], total)
     wall = time.perf_counter() - t0
     timing.update(setup_s=t_kernel - t0, kernel_s=time.perf_counter() - t_kernel,
                   instance_steps=sum(i.n_total for i in insts), engine_bytes=eng.nbytes(),
-                  batch=B)
+                  batch=B, capacity=cap)
 
     hist = eng.hist.to_numpy()
     fmax, fmin = eng.fmax.to_numpy(), eng.fmin.to_numpy()

@@ -58,7 +58,7 @@ def time_taichi(B: int, steps: int) -> dict:
     n = tm["instance_steps"]
     return dict(B=B, kernel_s=tm["kernel_s"], setup_s=tm["setup_s"], wall_s=wall,
                 steps_per_s=n / tm["kernel_s"], steps_per_s_with_setup=n / wall,
-                bytes_per_instance=tm["engine_bytes"] / B)
+                bytes_per_instance=tm["engine_bytes"] / tm["capacity"])
 
 
 def time_reference(steps: int) -> dict:

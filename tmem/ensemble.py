@@ -1,0 +1,418 @@
+"""Monte Carlo ensembles: random void patterns and speeds, run in Taichi batches.
+
+A Monte Carlo scenario is an ordinary scenario file (track, vehicle, contact, numerics; its
+own ``[[voids]]`` and speed are ignored) plus a ``[montecarlo]`` table of distributions:
+
+.. code-block:: toml
+
+    [montecarlo]
+    samples = 1000                  # number of instances
+    seed = 12345                    # root of every sample's random stream
+    batch_size = 256                # instances per kernel batch = per checkpoint file
+    thresholds = [1.2, 1.3, 1.5]    # DAF exceedance thresholds reported
+    speed_band_width_kmh = 25.0     # width of the speed bands of the summary
+    tensionless_ballast_probability = 0.0   # chance that a sample's ballast is tensionless
+    [montecarlo.speed_kmh]          # train speed [km/h]
+    distribution = "uniform"        # uniform(low, high) | table(values, weights) | fixed(value)
+    low = 250.0
+    high = 350.0
+    [montecarlo.voids]
+    layout = "clusters"             # "independent": each void a single sleeper; "clusters":
+                                    # runs of consecutive hanging sleepers
+    window = [0, 8]                 # sleeper indices (inclusive) where voids may lie
+    count = {distribution = "poisson", mean = 1.5}  # number of voids (or of clusters)
+    max_count = 6                   # cap on the drawn count
+    cluster_size = {distribution = "table", values = [1, 2, 3], weights = [0.6, 0.3, 0.1]}
+    gap_m = {distribution = "lognormal", median = 2e-4, sigma = 0.8}   # [m]
+    loss = {distribution = "fixed", value = 1.0}     # support-loss factor in [0, 1]
+
+Sample ``i`` draws from its own generator ``default_rng(SeedSequence(seed, spawn_key=(i,)))``
+in a fixed order (speed, count, positions, sizes, gaps, losses, tensionless flag), so it is
+the same whatever the batch size, the thread count or the worker that runs it. A batch (the
+unit of work and of checkpointing) is the sample ids ``[k B, (k + 1) B)``.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import os
+import tomllib
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .results import RunResult
+from .scenario import ScenarioError, _apply_override, _covers, _find_line, _key_lines, \
+    scenario_from_dict
+
+__all__ = ["MonteCarloSpec", "load_montecarlo", "draw_sample", "run_samples", "SAMPLE_COLUMNS"]
+
+_DISTRIBUTIONS = {
+    "fixed": ("value",),
+    "uniform": ("low", "high"),
+    "lognormal": ("median", "sigma"),
+    "table": ("values", "weights"),
+    "poisson": ("mean",),
+}
+
+
+@dataclass(frozen=True)
+class Distribution:
+    """A scalar distribution; ``kind`` one of fixed, uniform, lognormal, table, poisson."""
+
+    kind: str
+    value: float = 0.0
+    low: float = 0.0
+    high: float = 0.0
+    median: float = 0.0
+    sigma: float = 0.0
+    mean: float = 0.0
+    values: tuple = ()
+    weights: tuple = ()
+
+    def draw(self, rng: np.random.Generator) -> float:
+        if self.kind == "fixed":
+            return self.value
+        if self.kind == "uniform":
+            return float(rng.uniform(self.low, self.high))
+        if self.kind == "lognormal":
+            return float(self.median * math.exp(self.sigma * rng.standard_normal()))
+        if self.kind == "table":
+            return self.values[int(rng.choice(len(self.values), p=np.asarray(self.weights)))]
+        return float(rng.poisson(self.mean))
+
+
+@dataclass(frozen=True)
+class MonteCarloSpec:
+    samples: int
+    seed: int
+    batch_size: int
+    thresholds: tuple[float, ...]
+    speed_band_width_kmh: float
+    tensionless_probability: float
+    speed_kmh: Distribution
+    layout: str
+    window: tuple[int, int]
+    count: Distribution
+    max_count: int
+    cluster_size: Distribution
+    gap_m: Distribution
+    loss: Distribution
+
+
+# ------------------------------------------------------------------------------ parsing
+def _dist(data: Any, key: str, fail, allowed: tuple[str, ...], integer: bool = False,
+          bounds: tuple[float, float] | None = None) -> Distribution:
+    if not isinstance(data, dict):
+        raise fail(key, f"expected a table with 'distribution' ({' | '.join(allowed)})")
+    kind = data.get("distribution")
+    if kind not in allowed:
+        raise fail(f"{key}.distribution",
+                   f"unknown distribution {kind!r}; expected one of {', '.join(allowed)}")
+    need = _DISTRIBUTIONS[kind]
+    for k in data:
+        if k != "distribution" and k not in need:
+            raise fail(f"{key}.{k}", f"unknown key for a {kind} distribution (expects "
+                                     f"{', '.join(need)})")
+    for k in need:
+        if k not in data:
+            raise fail(f"{key}.{k}", f"missing (a {kind} distribution needs {', '.join(need)})")
+
+    def num(k):
+        v = data[k]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise fail(f"{key}.{k}", f"expected a number, got {v!r}")
+        if integer and kind in ("fixed",) and int(v) != v:
+            raise fail(f"{key}.{k}", f"expected an integer, got {v!r}")
+        return float(v)
+
+    def in_bounds(k, v):
+        if bounds and not bounds[0] <= v <= bounds[1]:
+            raise fail(f"{key}.{k}", f"must lie in [{bounds[0]:g}, {bounds[1]:g}], got {v:g}")
+
+    if kind == "fixed":
+        v = num("value")
+        in_bounds("value", v)
+        return Distribution("fixed", value=v)
+    if kind == "uniform":
+        lo, hi = num("low"), num("high")
+        if hi < lo:
+            raise fail(f"{key}.high", f"negative width: high ({hi:g}) < low ({lo:g})")
+        in_bounds("low", lo)
+        in_bounds("high", hi)
+        return Distribution("uniform", low=lo, high=hi)
+    if kind == "lognormal":
+        med, sig = num("median"), num("sigma")
+        if med <= 0:
+            raise fail(f"{key}.median", f"must be > 0, got {med:g}")
+        if sig < 0:
+            raise fail(f"{key}.sigma", f"must be >= 0, got {sig:g}")
+        return Distribution("lognormal", median=med, sigma=sig)
+    if kind == "poisson":
+        m = num("mean")
+        if m < 0:
+            raise fail(f"{key}.mean", f"must be >= 0, got {m:g}")
+        return Distribution("poisson", mean=m)
+    vals, wts = data["values"], data["weights"]
+    if not isinstance(vals, list) or not vals:
+        raise fail(f"{key}.values", "expected a non-empty list")
+    if not isinstance(wts, list) or len(wts) != len(vals):
+        raise fail(f"{key}.weights", f"expected a list of {len(vals)} weights")
+    for k, v in enumerate(vals):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and int(v) != v):
+            raise fail(f"{key}.values", f"entry {k}: expected {'an integer' if integer else 'a number'}, got {v!r}")
+        in_bounds("values", float(v))
+    for k, w in enumerate(wts):
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or w < 0:
+            raise fail(f"{key}.weights", f"entry {k}: expected a number >= 0, got {w!r}")
+    if abs(sum(wts) - 1.0) > 1e-9:
+        raise fail(f"{key}.weights", f"probabilities must sum to 1, they sum to {sum(wts):g}")
+    return Distribution("table", values=tuple(int(v) if integer else float(v) for v in vals),
+                        weights=tuple(float(w) for w in wts))
+
+
+_MC_KEYS = {"samples", "seed", "batch_size", "thresholds", "speed_band_width_kmh",
+            "tensionless_ballast_probability", "speed_kmh", "voids"}
+_VOID_KEYS = {"layout", "window", "count", "max_count", "cluster_size", "gap_m", "loss"}
+
+
+def _int(mc: dict, name: str, key: str, default, fail, minimum: int) -> int:
+    v = mc.get(name, default)
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise fail(key, f"expected an integer, got {v!r}")
+    if v < minimum:
+        raise fail(key, f"must be >= {minimum}, got {v}")
+    return v
+
+
+def parse_spec(mc: Any, fail) -> MonteCarloSpec:
+    if not isinstance(mc, dict):
+        raise fail("montecarlo", "missing [montecarlo] table")
+    for k in mc:
+        if k not in _MC_KEYS:
+            raise fail(f"montecarlo.{k}", f"unknown key (expected one of {', '.join(sorted(_MC_KEYS))})")
+    samples = _int(mc, "samples", "montecarlo.samples", 1000, fail, 1)
+    seed = _int(mc, "seed", "montecarlo.seed", 0, fail, 0)
+    batch = _int(mc, "batch_size", "montecarlo.batch_size", 256, fail, 1)
+    thr = mc.get("thresholds", [1.2, 1.3, 1.5])
+    if not isinstance(thr, list) or not all(isinstance(t, (int, float)) and not isinstance(t, bool)
+                                            and t > 0 for t in thr):
+        raise fail("montecarlo.thresholds", f"expected a list of positive numbers, got {thr!r}")
+    band = mc.get("speed_band_width_kmh", 25.0)
+    if isinstance(band, bool) or not isinstance(band, (int, float)) or band <= 0:
+        raise fail("montecarlo.speed_band_width_kmh", f"must be a number > 0, got {band!r}")
+    ptl = mc.get("tensionless_ballast_probability", 0.0)
+    if isinstance(ptl, bool) or not isinstance(ptl, (int, float)) or not 0 <= ptl <= 1:
+        raise fail("montecarlo.tensionless_ballast_probability",
+                   f"must be a probability in [0, 1], got {ptl!r}")
+    speed = _dist(mc.get("speed_kmh"), "montecarlo.speed_kmh", fail, ("fixed", "uniform", "table"),
+                  bounds=(1.0, 1000.0))
+    vd = mc.get("voids", {})
+    if not isinstance(vd, dict):
+        raise fail("montecarlo.voids", "expected a table")
+    for k in vd:
+        if k not in _VOID_KEYS:
+            raise fail(f"montecarlo.voids.{k}", f"unknown key (expected one of {', '.join(sorted(_VOID_KEYS))})")
+    layout = vd.get("layout", "independent")
+    if layout not in ("independent", "clusters"):
+        raise fail("montecarlo.voids.layout", f"expected 'independent' or 'clusters', got {layout!r}")
+    window = vd.get("window", [0, 0])
+    if (not isinstance(window, list) or len(window) != 2
+            or not all(isinstance(w, int) and not isinstance(w, bool) for w in window)
+            or window[1] < window[0]):
+        raise fail("montecarlo.voids.window", f"expected [first, last] sleeper indices with "
+                                              f"first <= last, got {window!r}")
+    count = _dist(vd.get("count", {"distribution": "fixed", "value": 1}), "montecarlo.voids.count",
+                  fail, ("fixed", "poisson", "table"), integer=True, bounds=(0, 1e6))
+    max_count = _int(vd, "max_count", "montecarlo.voids.max_count", 8, fail, 0)
+    size = _dist(vd.get("cluster_size", {"distribution": "fixed", "value": 1}),
+                 "montecarlo.voids.cluster_size", fail, ("fixed", "table"), integer=True,
+                 bounds=(1, 1e6))
+    gap = _dist(vd.get("gap_m", {"distribution": "fixed", "value": 0.0}), "montecarlo.voids.gap_m",
+                fail, ("fixed", "uniform", "lognormal"), bounds=(0.0, 1.0))
+    loss = _dist(vd.get("loss", {"distribution": "fixed", "value": 1.0}), "montecarlo.voids.loss",
+                 fail, ("fixed", "uniform"), bounds=(0.0, 1.0))
+    return MonteCarloSpec(samples, seed, batch, tuple(float(t) for t in thr), float(band),
+                          float(ptl), speed, layout, (window[0], window[1]), count, max_count,
+                          size, gap, loss)
+
+
+def load_montecarlo(path: str | Path, overrides=()) -> tuple[dict, MonteCarloSpec, dict]:
+    """Read a Monte Carlo scenario: returns the base scenario data (tables of the file,
+    without voids and speed), the spec, and the resolved description for outputs.
+
+    Checks up front that every sample will be a valid scenario: the base with the extreme
+    speeds and voids on the first and last sleeper a sample can reach. Raises ScenarioError.
+    """
+    path = Path(path)
+    source = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+        data = tomllib.loads(text)
+    except OSError as exc:
+        raise ScenarioError("<file>", f"cannot read scenario file: {exc.strerror or exc}", source) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError("<toml>", f"invalid TOML: {exc}", source) from None
+    overridden = [_apply_override(data, item) for item in overrides]
+    lines = _key_lines(text)
+
+    def fail(key: str, message: str) -> ScenarioError:
+        if any(_covers(o, key) for o in overridden):
+            return ScenarioError(key, message, "--set", None)
+        return ScenarioError(key, message, source, _find_line(lines, key))
+
+    spec = parse_spec(data.pop("montecarlo", None), fail)
+    data.pop("voids", None)
+    data.pop("speed_mps", None)
+    data.pop("speed_kmh", None)
+    base = data
+    # the reach of the void patterns: window start to window end + largest cluster - 1
+    biggest = 1
+    if spec.layout == "clusters":
+        sizes = spec.cluster_size.values or (spec.cluster_size.value,)
+        biggest = int(max(sizes))
+    first, last = spec.window[0], spec.window[1] + biggest - 1
+    speeds = _speed_range(spec.speed_kmh)
+    for v in speeds:
+        for voids in ([{"sleeper": first}], [{"sleeper": last}]):
+            trial = dict(copy.deepcopy(base), speed_kmh=v, voids=voids)
+            try:
+                scenario_from_dict(trial, source)
+            except ScenarioError as exc:
+                key = exc.key
+                if key.startswith("voids"):
+                    raise fail("montecarlo.voids.window", f"a void on sleeper {voids[0]['sleeper']} "
+                               f"would be invalid: {exc.message}") from None
+                if key.startswith("speed"):
+                    raise fail("montecarlo.speed_kmh", f"speed {v:g} km/h: {exc.message}") from None
+                raise fail(key, exc.message) from None
+    _, resolved = scenario_from_dict(dict(copy.deepcopy(base), speed_kmh=speeds[0]), source)
+    resolved.pop("speed_kmh", None)
+    resolved.pop("speed_mps", None)
+    resolved.pop("voids", None)
+    resolved["name"] = path.stem if not base.get("name") else base["name"]
+    resolved["montecarlo"] = _spec_dict(spec)
+    return base, spec, resolved
+
+
+def _speed_range(d: Distribution) -> list[float]:
+    if d.kind == "fixed":
+        return [d.value]
+    if d.kind == "uniform":
+        return [d.low, d.high]
+    return [min(d.values), max(d.values)]
+
+
+def _spec_dict(spec: MonteCarloSpec) -> dict:
+    out = asdict(spec)
+    for k, v in list(out.items()):
+        if isinstance(v, dict) and "kind" in v:  # keep only the parameters of the kind
+            kind = v["kind"]
+            out[k] = {"distribution": kind, **{p: v[p] for p in _DISTRIBUTIONS[kind]}}
+    return json.loads(json.dumps(out))
+
+
+# ------------------------------------------------------------------------------ sampling
+def draw_sample(spec: MonteCarloSpec, i: int) -> dict:
+    """The random inputs of sample ``i``: speed [km/h], voids (sleeper, loss, gap [m]) and
+    the tensionless-ballast flag. Depends only on (spec, seed, i)."""
+    rng = np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(i,)))
+    speed = spec.speed_kmh.draw(rng)
+    count = min(int(spec.count.draw(rng)), spec.max_count)
+    lo, hi = spec.window
+    sleepers: list[int] = []
+    if spec.layout == "independent":
+        n = min(count, hi - lo + 1)
+        sleepers = sorted(int(s) for s in rng.choice(np.arange(lo, hi + 1), size=n, replace=False))
+    else:
+        taken: set[int] = set()
+        for _ in range(count):
+            start = int(rng.integers(lo, hi + 1))
+            size = int(spec.cluster_size.draw(rng))
+            taken.update(range(start, start + size))
+        sleepers = sorted(taken)
+    gaps = [spec.gap_m.draw(rng) for _ in sleepers]
+    losses = [spec.loss.draw(rng) for _ in sleepers]
+    tensionless = bool(rng.random() < spec.tensionless_probability)
+    return dict(sample_id=i, speed_kmh=speed, void_sleepers=sleepers, void_gaps_m=gaps,
+                void_losses=losses, tensionless_ballast=tensionless)
+
+
+def sample_scenario(base: dict, s: dict):
+    data = copy.deepcopy(base)
+    data["speed_kmh"] = s["speed_kmh"]
+    data["voids"] = [dict(sleeper=k, loss=l, gap_m=g)
+                     for k, l, g in zip(s["void_sleepers"], s["void_losses"], s["void_gaps_m"])]
+    data.setdefault("track", {})["tensionless_ballast"] = s["tensionless_ballast"]
+    data["name"] = f"sample_{s['sample_id']}"
+    sc, _ = scenario_from_dict(data, "<montecarlo>")
+    return sc
+
+
+SAMPLE_COLUMNS = ["sample_id", "speed_kmh", "n_voids", "void_sleepers", "void_gaps_m",
+                  "void_losses", "tensionless_ballast", "max_contact_force_N",
+                  "static_wheel_load_N", "daf", "min_contact_force_N", "contact_lost",
+                  "max_rail_deflection_m", "max_void_sleeper_displacement_m", "status"]
+
+
+def _row(s: dict, r: RunResult) -> dict:
+    ok = not r.diverged and bool(np.all(np.isfinite(r.max_contact_force)))
+    nan = float("nan")
+    row = dict(
+        sample_id=s["sample_id"], speed_kmh=s["speed_kmh"], n_voids=len(s["void_sleepers"]),
+        void_sleepers=s["void_sleepers"], void_gaps_m=s["void_gaps_m"],
+        void_losses=s["void_losses"], tensionless_ballast=s["tensionless_ballast"],
+        max_contact_force_N=float(r.max_contact_force.max()) if ok else nan,
+        static_wheel_load_N=float(r.static_wheel_load[0]),
+        daf=float(r.daf.max()) if ok else nan,
+        min_contact_force_N=float(r.min_contact_force.min()) if ok else nan,
+        contact_lost=bool(ok and r.min_contact_force.min() <= 0.0),
+        max_rail_deflection_m=r.max_rail_deflection if ok else nan,
+        max_void_sleeper_displacement_m=r.max_void_sleeper_displacement if ok else nan,
+        status="ok" if ok else "diverged",
+    )
+    for j, f in enumerate(r.max_contact_force, start=1):
+        row[f"max_contact_force_N_w{j}"] = float(f) if ok else nan
+    return row
+
+
+def run_samples(base: dict, spec: MonteCarloSpec, ids, progress=None) -> list[dict]:
+    """Simulate the samples ``ids`` as one Taichi batch; one result row per sample.
+
+    A pure function of (base, spec, ids): this is the unit of work an executor runs.
+    ``progress(fraction)`` gets the fraction of the batch done.
+    """
+    from .simulate import run_batch
+
+    draws = [draw_sample(spec, int(i)) for i in ids]
+    scs = [sample_scenario(base, s) for s in draws]
+    cb = None
+    if progress is not None:
+        def cb(done, total):
+            progress(done / max(total, 1))
+    results = run_batch(scs, progress=cb, record=False)
+    return [_row(s, r) for s, r in zip(draws, results)]
+
+
+def batch_ids(spec: MonteCarloSpec, k: int) -> range:
+    return range(k * spec.batch_size, min((k + 1) * spec.batch_size, spec.samples))
+
+
+def n_batches(spec: MonteCarloSpec) -> int:
+    return (spec.samples + spec.batch_size - 1) // spec.batch_size
+
+
+def run_metadata(resolved: dict, spec: MonteCarloSpec) -> dict:
+    return dict(tmem_version=__version__, scenario=resolved, samples=spec.samples,
+                seed=spec.seed, batch_size=spec.batch_size)
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
