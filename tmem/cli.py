@@ -67,6 +67,41 @@ def _fmt(value: float | None, spec: str = ".3f") -> str:
     return "n/a" if value is None else format(value, spec)
 
 
+# Rerun recording options (tmem.recording), shared by the commands that record.
+RerunFile = Annotated[Optional[Path], typer.Option(
+    "--rerun", help="Also write a Rerun recording (.rrd): time series and 3-D track geometry.")]
+RerunEvery = Annotated[Optional[int], typer.Option(
+    "--rerun-every", min=1,
+    help="One 3-D frame per N recorded steps (default: at most 1000 frames; plots keep all).")]
+Spawn = Annotated[bool, typer.Option(
+    "--spawn", help="Open the Rerun viewer on the recording too (needs a display).")]
+
+
+def _check_rerun(path: Path | None) -> None:
+    """Refuse a recording that could not be written, before any simulation (exit 2)."""
+    if path is None:
+        return
+    from .recording import RecordingError, check_enabled
+
+    if path.suffix != ".rrd":
+        typer.echo(f"error: --rerun: expected a .rrd file name, got {path}", err=True)
+        raise typer.Exit(code=2)
+    try:
+        check_enabled()
+    except RecordingError as exc:
+        typer.echo(f"error: --rerun: {exc}", err=True)
+        raise typer.Exit(code=2) from None
+
+
+def _recorded(path: Path, spawn: bool) -> None:
+    from .recording import spawn_note
+
+    typer.echo(f"recording          {path} ({path.stat().st_size / 1e6:.1f} MB)", err=True)
+    note = spawn_note(spawn)
+    if note:
+        typer.echo(f"note: --spawn: {note}", err=True)
+
+
 @app.command()
 def run(
     scenario: Annotated[Path, typer.Argument(help="Scenario TOML file (see scenarios/).")],
@@ -79,6 +114,9 @@ def run(
         ),
     ] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print the summary as JSON on stdout.")] = False,
+    rerun_file: RerunFile = None,
+    rerun_every: RerunEvery = None,
+    spawn: Spawn = False,
 ) -> None:
     """Run one deterministic case; write timeseries.parquet and summary.json into --out."""
     try:
@@ -86,19 +124,30 @@ def run(
     except ScenarioError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(code=2) from None
+    _check_rerun(rerun_file)
 
     from .outputs import write_run
     from .simulate import run as simulate_run
+
+    def record(result) -> None:
+        if rerun_file is not None:
+            from .recording import write_recording
+
+            write_recording(result, rerun_file, every=rerun_every, spawn=spawn)
 
     if json_out:
         with _stdout_to_stderr():
             result = simulate_run(model)
             summary = write_run(result, out, resolved)
+            record(result)
         typer.echo(json.dumps(summary))
     else:
         result = simulate_run(model)
         summary = write_run(result, out, resolved)
+        record(result)
         _print_summary(model.name, resolved, summary, out)
+    if rerun_file is not None:
+        _recorded(rerun_file, spawn)
     if summary["diverged"]:
         typer.echo("warning: the solution diverged; its statistics are meaningless", err=True)
 
@@ -142,11 +191,19 @@ def montecarlo(
     set_: Annotated[Optional[list[str]], typer.Option(
         "--set", help="Override a scenario key, dotted.key=value (value read as TOML).")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print the summary as JSON only.")] = False,
+    rerun_file: RerunFile = None,
+    rerun_samples: Annotated[int, typer.Option(
+        "--rerun-samples", min=1, help="With --rerun: how many of the most severe samples "
+        "(largest DAF) to re-run and record.")] = 3,
+    rerun_every: RerunEvery = None,
+    spawn: Spawn = False,
 ) -> None:
     """DAF statistics over random void patterns and speeds (the main job).
 
     Writes samples.parquet (one row per sample), summary.json and PNG plots into --out;
     prints a readable summary. Interrupt with Ctrl-C and complete later with --resume.
+    With --rerun, the most severe samples are re-run with recording on and written, with
+    the DAF distribution of all samples, to a Rerun recording.
     """
     from .campaign import CampaignError, finalize, prepare, run as run_campaign
 
@@ -160,8 +217,10 @@ def montecarlo(
     except (ScenarioError, CampaignError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(code=2) from None
+    _check_rerun(rerun_file)
 
     interrupted = False
+    recorded = None
     with (_stdout_to_stderr() if json_out else contextlib.nullcontext()):
         if json_out:
             progress = None
@@ -174,6 +233,12 @@ def montecarlo(
             except KeyboardInterrupt:
                 interrupted = True
         summary = finalize(out, spec, meta)
+        if rerun_file is not None and not interrupted and summary.get("n"):
+            from .recording import record_worst_samples
+
+            typer.echo(f"recording the {rerun_samples} most severe sample(s) ...", err=True)
+            _, recorded = record_worst_samples(out, base, spec, rerun_file, rerun_samples,
+                                               every=rerun_every, spawn=spawn)
     if json_out:
         typer.echo(json.dumps(summary, default=str))
     else:
@@ -182,6 +247,9 @@ def montecarlo(
         if summary.get("n"):
             typer.echo(format_summary(summary))
         typer.echo(f"written            {out / 'samples.parquet'}, {out / 'summary.json'}, plots")
+    if recorded is not None:
+        typer.echo(f"recorded samples   {recorded} (largest DAF first)", err=True)
+        _recorded(rerun_file, spawn)
     if summary.get("diverged"):
         typer.echo(f"warning: {summary['diverged']} sample(s) diverged and were excluded: "
                    f"ids {summary['diverged_sample_ids'][:10]}", err=True)

@@ -94,7 +94,7 @@ def build_instance(sc: Scenario) -> Instance:
     s_init = num.start - num.run_in
     step_len = speed * num.dt
     n_total = int(round((num.run_in + num.passage) / step_len))
-    rec_start = int(round(num.run_in / step_len))
+    rec_start = max(1, int(round(num.run_in / step_len)))  # row 0 = state after this step
     slots = n_slots(sc.track, mesh.r_front - mesh.r_rear)
     inst = Instance(
         scenario=sc, mesh=mesh, bands=bands, vehicle=veh, speed=speed, s_init=s_init,

@@ -1,0 +1,667 @@
+"""Rerun (``.rrd``) recordings of runs: time series and track geometry for inspection.
+
+``write_recording(results, path)`` writes one or several ``RunResult`` (each its own entity
+tree) into one file with a default layout: the 3-D track and vehicle beside the contact-force
+and deflection plots. ``record_worst_samples`` re-runs the most severe Monte Carlo samples
+with recording on and adds the DAF distribution of the ensemble.
+
+Timelines (both on every temporal row):
+
+``time``
+    Time since the start of the run [s] (``RunResult.t``; a duration timeline).
+``position_mm``
+    ``x`` of the front wheel along the fixed track [mm] (``RunResult.position``; Rerun
+    timelines are integers or times, so millimetres). Sleeper ``i`` lies at ``i L_s``.
+
+Entities under each result's root ``R`` (``""`` for a single result, ``/case_k`` or the
+given names otherwise). Units are in the names; downward displacement is positive.
+
+``R/series/contact_force_N`` (n_wheels columns)
+    The wheel-rail contact forces, exactly as simulated (float64, every recorded step).
+``R/series/rail_deflection_m``, ``R/series/wheel_displacement_m`` (n_wheels)
+``R/series/void_sleeper_displacement_m`` (n_voids)
+    Sleeper of each void. Outside the truncated segment the engine does not simulate the
+    sleeper (NaN in ``RunResult``); the recording shows its far-field rest value there.
+``R/series/body_bounce_m``, ``R/series/body_pitch_rad`` (ten_dof: car, front bogie, rear bogie)
+    Reconstructed, not recorded by the engine: the upper vehicle DOFs follow from the
+    recorded wheel displacements through the linear suspension (Eq. 2a, rows of the upper
+    DOFs: ``M q'' + C_qq q' + K_qq q = f_g - K_qw w - C_qw w'``), integrated here by
+    Newmark's average-acceleration rule from the static state at the start of recording.
+``R/world/...`` (x along the track, y lateral, z up; vertical displacements exaggerated
+by ``scale``, stated in the labels and the view name)
+    ``rail_undeformed`` (static), ``rail``: the rail over the truncated (moving) segment.
+    The engine gives the rail deflection under the wheels only; the line drawn is a
+    superposition of Winkler influence lines (beam on an equivalent elastic foundation),
+    one per wheel, fitted to match the recorded deflection under every wheel exactly.
+    ``sleepers`` (static): the supported sleepers; ``ballast`` (static): ballast masses
+    (not animated: their displacement is not recorded); ``void_sleepers``: the voided
+    sleepers, moving with their recorded displacement and coloured by support state
+    (``SUPPORT_COLORS``); ``vehicle/wheels``, ``vehicle/bodies`` (car body and bogies,
+    bouncing and pitching with the reconstructed motion, relative to the static state).
+``R/about`` (static text): what is shown, the scale, the approximations.
+
+With several results the default layout has one tab per result. ``RERUN=off`` in the
+environment disables the Rerun SDK (it would silently write nothing): ``write_recording``
+then raises ``RecordingError``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .results import RunResult
+
+__all__ = ["write_recording", "record_worst_samples", "EnsembleDAF", "RecordingError",
+           "check_enabled", "body_motion", "SUPPORT_COLORS", "MAX_AUTO_FRAMES"]
+
+MAX_AUTO_FRAMES = 1000  # 3-D frames when ``every`` is not given
+RAIL_POINT_SPACING = 0.2  # [m] between the points of the drawn rail line
+SUPPORT_COLORS = {  # RGBA of a sleeper box by support state
+    "supported": (150, 150, 150, 255),
+    "hanging": (230, 80, 40, 255),  # void, support not engaged
+    "gap closed": (60, 140, 230, 255),  # void, displacement beyond its gap, support (1-loss) > 0
+}
+_BALLAST = (140, 105, 70, 255)
+_BALLAST_VOID = (90, 60, 40, 255)
+_RAIL = (220, 220, 230, 255)
+_RAIL_REST = (110, 110, 120, 255)
+_WHEEL = (240, 240, 240, 255)
+_BODY = (120, 200, 120, 255)
+
+# Drawn dimensions [m] (only for display; x along the track, y lateral, z up)
+_SLEEPER_HALF = (0.14, 0.40, 0.10)
+_SLEEPER_TOP = -0.18  # below the rail head at z = 0
+_BALLAST_HALF = (0.28, 0.50, 0.15)
+_WHEEL_RADIUS = 0.46
+_WHEEL_HALF_WIDTH = 0.07
+_BOGIE_HALF = (0.40, 0.35, 0.15)  # half length beyond the wheelbase, lateral, vertical
+_CAR_HALF = (3.50, 0.60, 1.00)  # half length beyond the bogie centres, lateral, vertical
+
+
+class RecordingError(Exception):
+    """The recording cannot be written (Rerun disabled, nothing written)."""
+
+
+@dataclass(frozen=True)
+class EnsembleDAF:
+    """DAF of every sample of an ensemble, logged on a ``sample`` sequence timeline.
+
+    sample_id : ndarray, shape (n,) int; daf : ndarray, shape (n,) [-];
+    speed_kmh : ndarray, shape (n,) [km/h]; thresholds : DAF thresholds of the summary.
+    """
+
+    sample_id: np.ndarray
+    daf: np.ndarray
+    speed_kmh: np.ndarray
+    thresholds: tuple[float, ...] = ()
+
+
+def check_enabled() -> None:
+    """Raise RecordingError when the environment disables Rerun (e.g. ``RERUN=off``)."""
+    import rerun as rr
+
+    if not rr.RecordingStream("tmem-check", send_properties=False).is_enabled():
+        raise RecordingError(
+            f"Rerun logging is disabled by the environment (RERUN={os.environ.get('RERUN')!r}), "
+            "so no recording would be written: unset RERUN")
+
+
+def display_available() -> bool:
+    """Whether a viewer window can open (on Linux: an X11 or Wayland display is set)."""
+    if sys.platform.startswith("linux"):
+        return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    return True
+
+
+# ------------------------------------------------------------------------------ physics
+def body_motion(result: RunResult) -> np.ndarray | None:
+    """Upper vehicle DOFs ``q`` over the recorded steps, reconstructed from the recorded
+    wheel displacements; shape (n_rec, n_upper) [m, rad] in the DOF order of
+    ``tmem.vehicle`` (ten_dof: y_car, th_car, y_bf, th_bf, y_br, th_br). None when the
+    vehicle has no upper DOFs or nothing was recorded.
+
+    The contact forces act on the wheels only, so given the wheel history ``w(t)`` the upper
+    DOFs obey the linear rows of Eq. 2a, ``M_q q'' + C_qq q' + K_qq q = f_g,q - K_qw w -
+    C_qw w'``, integrated here by Newmark average acceleration with ``w'`` from central
+    differences, from the static state on the first recorded wheel displacements. The error
+    is that of the integrator and of the recording interval, not of a kinematic assumption.
+    """
+    from .vehicle import vehicle_system
+
+    veh = vehicle_system(result.scenario.vehicle)
+    nq, t, w = veh.n_upper, result.t, result.wheel_displacement
+    if nq == 0 or veh.prescribed or len(t) < 2:
+        return None
+    m = veh.mass[:nq]
+    kqq, kqw = veh.K[:nq, :nq], veh.K[:nq, nq:]
+    cqq, cqw = veh.C[:nq, :nq], veh.C[:nq, nq:]
+    wd = np.gradient(w, t, axis=0)
+    f = veh.gravity[:nq] - w @ kqw.T - wd @ cqw.T  # shape (n_rec, nq)
+    h = float(t[1] - t[0])
+    a0, a1 = 4.0 / (h * h), 2.0 / h  # Newmark gamma = 1/2, beta = 1/4
+    keff_inv = np.linalg.inv(kqq + a0 * np.diag(m) + a1 * cqq)
+    q = np.empty((len(t), nq))
+    q[0] = veh.static_upper(w[0])
+    v = np.zeros(nq)
+    acc = (f[0] - cqq @ v - kqq @ q[0]) / m
+    for k in range(1, len(t)):
+        rhs = f[k] + m * (a0 * q[k - 1] + (4.0 / h) * v + acc) + cqq @ (a1 * q[k - 1] + v)
+        q[k] = keff_inv @ rhs
+        acc_new = a0 * (q[k] - q[k - 1]) - (4.0 / h) * v - acc
+        v = v + 0.5 * h * (acc + acc_new)
+        acc = acc_new
+    return q
+
+
+def _foundation_beta(result: RunResult) -> float:
+    """Wavenumber beta = (k / 4 EI)^(1/4) [1/m] of the rail on the equivalent continuous
+    foundation: pad, ballast and subgrade in series per sleeper bay (or the Winkler k)."""
+    tr = result.scenario.track
+    if tr.kind == "winkler":
+        k = tr.winkler_k
+    else:
+        springs = [tr.k1, tr.k2] + ([tr.k3] if tr.kind == "ballasted" else [])
+        k = 1.0 / sum(1.0 / s for s in springs if s > 0) / tr.sleeper_spacing
+    return (k / (4.0 * tr.rail.EI)) ** 0.25
+
+
+def _winkler_shape(beta: float, r: np.ndarray) -> np.ndarray:
+    """Static deflection of a beam on a Winkler foundation under a unit-peak point load."""
+    z = beta * np.abs(r)
+    return np.exp(-z) * (np.cos(z) + np.sin(z))
+
+
+def rail_line(result: RunResult, r: np.ndarray) -> np.ndarray:
+    """Drawn rail deflection [m] at moving coordinates ``r`` [m], shape (n_rec, len(r)):
+    Winkler influence lines, one per wheel, superposed and fitted to the recorded deflection
+    under every wheel (exact there); the far-field deflection away from the train."""
+    from .track import far_field
+    from .vehicle import vehicle_system
+
+    offs = vehicle_system(result.scenario.vehicle).wheel_offsets
+    rw = -np.asarray(offs, dtype=float)
+    beta = _foundation_beta(result)
+    y_far = far_field(result.scenario.track)[0]
+    a = _winkler_shape(beta, rw[:, None] - rw[None, :])  # (n_w, n_w)
+    g = _winkler_shape(beta, r[:, None] - rw[None, :])  # (n_r, n_w)
+    p = g @ np.linalg.inv(a)
+    return y_far + (result.rail_deflection - y_far) @ p.T
+
+
+def support_states(result: RunResult) -> tuple[np.ndarray, np.ndarray]:
+    """Void sleepers' displacement with NaN (outside the segment) replaced by the far-field
+    rest value [m], shape (n_rec, n_voids), and their support state index into
+    ``("hanging", "gap closed")``: gap closed when the sleeper has moved down by more than
+    its gap and the support keeps some stiffness (loss < 1). The ballast mass under a void
+    is not recorded, so the gap is compared with the sleeper displacement alone."""
+    from .track import far_field
+
+    sc = result.scenario
+    ys = np.array(result.void_sleeper_displacement, dtype=float)
+    ys = np.where(np.isfinite(ys), ys, far_field(sc.track)[1])
+    gap = np.array([v.gap for v in sc.voids], dtype=float)
+    can = np.array([v.loss < 1.0 for v in sc.voids], dtype=bool)
+    closed = (ys > gap[None, :]) & can[None, :]
+    return ys, closed.astype(np.int64)
+
+
+def _auto_scale(result: RunResult) -> float:
+    """A round exaggeration factor (1, 2 or 5 times a power of ten) that draws the
+    largest recorded displacement about 0.25 m tall."""
+    peak = 0.0
+    for arr in (result.rail_deflection, result.wheel_displacement,
+                result.void_sleeper_displacement):
+        finite = np.abs(arr[np.isfinite(arr)])  # a diverged run holds NaN and inf
+        if finite.size:
+            peak = max(peak, float(finite.max()))
+    if not peak > 0:
+        return 1.0
+    raw = 0.25 / peak
+    e = 10.0 ** math.floor(math.log10(raw))
+    return max(m * e for m in (1.0, 2.0, 5.0) if m * e <= raw)
+
+
+# ------------------------------------------------------------------------------ logging
+def _quat_y(angle: np.ndarray) -> np.ndarray:
+    """Quaternions (x, y, z, w) of rotations by ``angle`` [rad] about +y. Positive pitch is
+    nose-down (tmem.vehicle): rotating +x about +y by a positive angle lowers the front."""
+    half = 0.5 * np.asarray(angle, dtype=float)
+    z = np.zeros_like(half)
+    return np.stack([z, np.sin(half), z, np.cos(half)], axis=-1)
+
+
+def _pack_rgba(c) -> int:
+    r, g, b, a = c
+    return (r << 24) | (g << 16) | (b << 8) | a
+
+
+class _Tree:
+    """Logs one RunResult under the entity root ``root``."""
+
+    def __init__(self, result: RunResult, root: str, every: int | None, scale: float | None):
+        import rerun as rr
+
+        self.rr, self.rec, self.res, self.root = rr, None, result, root.rstrip("/")
+        sc = result.scenario
+        self.n = len(result.t)
+        self.every = every or max(1, math.ceil(self.n / MAX_AUTO_FRAMES))
+        self.scale = float(scale) if scale else _auto_scale(result)
+        self.frames = np.arange(0, self.n, self.every) if self.n else np.arange(0)
+        from .rail import make_mesh
+        from .vehicle import vehicle_system
+
+        self.veh = vehicle_system(sc.vehicle)
+        num = sc.numerics
+        self.mesh = make_mesh(num.element_length, self.veh.wheel_offsets, num.length_ahead,
+                              num.length_behind)
+        self.q = body_motion(result)
+
+    def path(self, p: str) -> str:
+        return f"{self.root}/{p}"
+
+    def index(self, rows: np.ndarray):
+        rr, res = self.rr, self.res
+        return [rr.TimeColumn("time", duration=res.t[rows]),
+                rr.TimeColumn("position_mm", sequence=np.round(res.position[rows] * 1e3)
+                              .astype(np.int64))]
+
+    def series(self, name: str, values: np.ndarray, labels: list[str]) -> None:
+        rr = self.rr
+        if values.size == 0:
+            return
+        self.rec.log(self.path(f"series/{name}"), rr.SeriesLines(names=labels), static=True)
+        rows = np.arange(self.n)
+        self.rec.send_columns(self.path(f"series/{name}"), indexes=self.index(rows),
+                              columns=rr.Scalars.columns(scalars=np.ascontiguousarray(values)))
+
+    def log(self, rec) -> None:
+        self.rec = rec
+        res, sc = self.res, self.res.scenario
+        nw = res.contact_force.shape[1]
+        wheels = [f"wheel {j + 1}" for j in range(nw)]
+        self.series("contact_force_N", res.contact_force, wheels)
+        self.series("rail_deflection_m", res.rail_deflection, wheels)
+        self.series("wheel_displacement_m", res.wheel_displacement, wheels)
+        if sc.voids:
+            ys, _ = support_states(res)
+            self.series("void_sleeper_displacement_m", ys,
+                        [f"sleeper {v.sleeper} (gap {v.gap * 1e3:.2f} mm, loss {v.loss:.2f})"
+                         for v in sc.voids])
+        if self.q is not None and sc.vehicle.kind == "ten_dof":
+            names = ["car body", "front bogie", "rear bogie"]
+            self.series("body_bounce_m", self.q[:, 0::2], [f"{n} (reconstructed)" for n in names])
+            self.series("body_pitch_rad", self.q[:, 1::2],
+                        [f"{n} (reconstructed, nose-down +)" for n in names])
+        elif self.q is not None:
+            self.series("body_bounce_m", self.q, ["sprung mass (reconstructed)"])
+        self.static_world()
+        if self.n:
+            self.frames_world()
+        self.about()
+
+    # --- static geometry
+    def sleeper_range(self) -> np.ndarray:
+        """Indices of the sleepers the truncated segment passes over while recording."""
+        sc, res = self.res.scenario, self.res
+        ls = sc.track.sleeper_spacing
+        x0 = float(res.position.min()) + self.mesh.r_rear if self.n else 0.0
+        x1 = float(res.position.max()) + self.mesh.r_front if self.n else 0.0
+        return np.arange(math.ceil(x0 / ls), math.floor(x1 / ls) + 1)
+
+    def static_world(self) -> None:
+        rr, rec, sc, s = self.rr, self.rec, self.res.scenario, self.scale
+        pos = self.res.position if self.n else np.zeros(1)
+        x0, x1 = float(pos.min()) + self.mesh.r_rear, float(pos.max()) + self.mesh.r_front
+        rec.log(self.path("world/rail_undeformed"),
+                rr.LineStrips3D([[[x0, 0.0, 0.0], [x1, 0.0, 0.0]]], colors=[_RAIL_REST],
+                                radii=0.01, labels=["rail at rest"]), static=True)
+        if not sc.track.has_sleepers:
+            return
+        ls = sc.track.sleeper_spacing
+        idx = self.sleeper_range()
+        voids = {v.sleeper: v for v in sc.voids}
+        sup = np.array([i for i in idx if i not in voids], dtype=float)
+        zc = _SLEEPER_TOP - _SLEEPER_HALF[2]
+        rec.log(self.path("world/sleepers"), rr.Boxes3D(
+            centers=np.column_stack([sup * ls, 0 * sup, zc + 0 * sup]),
+            half_sizes=[_SLEEPER_HALF], colors=[SUPPORT_COLORS["supported"]], fill_mode="solid"),
+            static=True)
+        if sc.track.has_ballast_mass:
+            xb = idx * ls
+            top = np.full(len(idx), _SLEEPER_TOP - 2 * _SLEEPER_HALF[2])
+            colors, labels = [], []
+            for k, i in enumerate(idx):
+                v = voids.get(int(i))
+                if v is None:
+                    colors.append(_BALLAST)
+                    labels.append("")
+                else:  # the gap drawn to the same exaggeration as the displacements
+                    top[k] -= s * v.gap
+                    colors.append(_BALLAST_VOID)
+                    labels.append(f"void under sleeper {i}: gap {v.gap * 1e3:.2f} mm, "
+                                  f"support loss {v.loss * 100:.0f} %")
+            rec.log(self.path("world/ballast"), rr.Boxes3D(
+                centers=np.column_stack([xb, 0 * xb, top - _BALLAST_HALF[2]]),
+                half_sizes=[_BALLAST_HALF], colors=colors, labels=labels, fill_mode="solid"),
+                static=True)
+
+    def rail_points(self) -> np.ndarray:
+        """Moving coordinates [m] of the drawn rail line: every ``RAIL_POINT_SPACING`` near
+        the wheels (within 6 / beta, where the influence lines exceed 0.25 % of their peak),
+        and the two ends of the truncated segment."""
+        reach = 6.0 / _foundation_beta(self.res)
+        r = np.arange(self.mesh.r_rear, self.mesh.r_front + 1e-9, RAIL_POINT_SPACING)
+        near = np.min(np.abs(r[:, None] + self.veh.wheel_offsets[None, :]), axis=1) <= reach
+        near[[0, -1]] = True
+        return r[near]
+
+    # --- animated geometry (every ``self.every``-th recorded step)
+    def frames_world(self) -> None:
+        rr, rec, res, sc, s = self.rr, self.rec, self.res, self.res.scenario, self.scale
+        f = self.frames
+        nf = len(f)
+        ix = self.index(f)
+        pos = res.position[f]
+        # rail over the truncated moving segment
+        r = self.rail_points()
+        y = rail_line(res, r)[f]
+        strips = np.stack([pos[:, None] + r[None, :], np.zeros_like(y), -s * y], axis=-1)
+        label = f"rail, deflection x{s:g} (fitted to the deflection under the wheels)"
+        rec.send_columns(self.path("world/rail"), indexes=ix, columns=rr.LineStrips3D.columns(
+            strips=list(strips.astype(np.float32)), colors=[_RAIL] * nf, radii=[0.015] * nf,
+            labels=[label] * nf))
+        # void sleepers
+        if sc.voids and sc.track.has_sleepers:
+            ys, closed = support_states(res)
+            ys, closed = ys[f], closed[f]
+            nv = len(sc.voids)
+            xs = np.array([v.sleeper for v in sc.voids], dtype=float) * sc.track.sleeper_spacing
+            zc = _SLEEPER_TOP - _SLEEPER_HALF[2] - s * ys
+            centers = np.stack([np.broadcast_to(xs, ys.shape), np.zeros_like(ys), zc], axis=-1)
+            states = np.array(["hanging", "gap closed"])[closed]
+            colors = np.array([_pack_rgba(SUPPORT_COLORS[k]) for k in states.ravel()],
+                              dtype=np.uint32)
+            labels = [f"sleeper {v.sleeper}: {st}" for row in states
+                      for v, st in zip(sc.voids, row)]
+            rec.send_columns(self.path("world/void_sleepers"), indexes=ix,
+                             columns=rr.Boxes3D.columns(
+                                 centers=centers.reshape(-1, 3),
+                                 half_sizes=np.tile(_SLEEPER_HALF, (nf * nv, 1)),
+                                 colors=colors, labels=labels,
+                             ).partition([nv] * nf))
+        # wheels: recorded displacement (absolute, like the rail line they sit on)
+        nw = self.veh.n_wheels
+        w = res.wheel_displacement[f]
+        xw = pos[:, None] - self.veh.wheel_offsets[None, :]
+        centers = np.stack([xw, np.zeros_like(xw), _WHEEL_RADIUS - s * w], axis=-1)
+        rec.send_columns(self.path("world/vehicle/wheels"), indexes=ix, columns=rr.Boxes3D.columns(
+            centers=centers.reshape(-1, 3),
+            half_sizes=np.tile((_WHEEL_RADIUS, _WHEEL_HALF_WIDTH, _WHEEL_RADIUS), (nf * nw, 1)),
+            colors=np.full(nf * nw, _pack_rgba(_WHEEL), dtype=np.uint32),
+        ).partition([nw] * nf))
+        # car body and bogies: reconstructed motion relative to the static state
+        if self.q is not None and sc.vehicle.kind == "ten_dof":
+            v = sc.vehicle
+            dq = self.q[f] - self.q[0]
+            offs = np.array([v.l1 + v.l2, v.l2, 2 * v.l1 + v.l2])
+            half = np.array([(v.l1 + _CAR_HALF[0], _CAR_HALF[1], _CAR_HALF[2]),
+                             (v.l2 + _BOGIE_HALF[0], _BOGIE_HALF[1], _BOGIE_HALF[2]),
+                             (v.l2 + _BOGIE_HALF[0], _BOGIE_HALF[1], _BOGIE_HALF[2])])
+            z_bogie = 2 * _WHEEL_RADIUS + 0.05 + _BOGIE_HALF[2]
+            z0 = np.array([z_bogie + _BOGIE_HALF[2] + 0.3 + _CAR_HALF[2], z_bogie, z_bogie])
+            xb = pos[:, None] - offs[None, :]
+            centers = np.stack([xb, np.zeros_like(xb), z0[None, :] - s * dq[:, 0::2]], axis=-1)
+            quats = _quat_y(np.arctan(s * dq[:, 1::2]))
+            names = ["car body", "front bogie", "rear bogie"]
+            rec.send_columns(self.path("world/vehicle/bodies"), indexes=ix,
+                             columns=rr.Boxes3D.columns(
+                                 centers=centers.reshape(-1, 3), half_sizes=np.tile(half, (nf, 1)),
+                                 quaternions=quats.reshape(-1, 4),
+                                 colors=np.full(nf * 3, _pack_rgba(_BODY), dtype=np.uint32),
+                                 labels=[f"{n} (reconstructed motion)" for n in names] * nf,
+                             ).partition([3] * nf))
+
+    def about(self) -> None:
+        res, sc = self.res, self.res.scenario
+        daf = res.daf
+        lines = [
+            f"# {sc.name} at {sc.speed * 3.6:.1f} km/h",
+            "",
+            f"Static wheel load {res.static_wheel_load[0] / 1e3:.2f} kN; max contact force "
+            f"{np.max(res.max_contact_force) / 1e3:.2f} kN; DAF {np.max(daf):.3f} "
+            f"(per wheel {', '.join(f'{d:.3f}' for d in daf)})"
+            + ("; **the solution diverged**" if res.diverged else "") + ".",
+            "",
+            "Voids: " + (", ".join(f"sleeper {v.sleeper} (gap {v.gap * 1e3:.2f} mm, loss "
+                                   f"{v.loss:.2f})" for v in sc.voids) or "none") + ".",
+            "",
+            "Timelines: `time` [s] since the start of the run; `position_mm` = x of the front "
+            "wheel [mm] (sleeper i at x = i x "
+            f"{sc.track.sleeper_spacing:g} m). Downward displacement is positive.",
+            "",
+            f"3-D view: vertical displacements exaggerated x{self.scale:g}; one frame every "
+            f"{self.every} recorded step(s) (the plots keep every recorded step).",
+            "",
+            "* Rail: drawn over the truncated segment that moves with the train. The engine "
+            "records the rail deflection under the wheels only; the line is a superposition of "
+            "Winkler influence lines (one per wheel, equivalent foundation of pad, ballast and "
+            "subgrade in series) fitted to the recorded deflection under every wheel; it is not "
+            "the computed rail profile between and beyond the wheels.",
+            "* Sleepers: grey = supported (at rest: their displacement is not recorded); "
+            "void sleepers move with their recorded displacement, orange = hanging, blue = gap "
+            "closed (displacement beyond the gap and the support not fully lost; the ballast "
+            "under a void is not recorded, so the gap is compared with the sleeper "
+            "displacement alone). Outside the truncated segment a void sleeper is drawn at rest.",
+            "* Ballast masses: static boxes; under a void darker and lowered by the gap "
+            "(same exaggeration).",
+            "* Wheels: recorded displacement. Car body and bogies: reconstructed from the "
+            "recorded wheel displacements through the suspension equations (not an engine "
+            "output), drawn relative to the static state at the start of recording; pitch "
+            "drawn as atan(scale x angle).",
+        ]
+        self.rec.log(self.path("about"), self.rr.TextDocument("\n".join(lines),
+                                                              media_type="text/markdown"),
+                     static=True)
+
+    def blueprint(self, name: str | None = None):
+        import rerun.blueprint as rrb
+
+        p, sc = self.path, self.res.scenario
+        tabs = []
+        if sc.voids:
+            tabs.append(rrb.TimeSeriesView(origin=p("series/void_sleeper_displacement_m"),
+                                           name="Void sleepers [m]"))
+        tabs.append(rrb.TimeSeriesView(origin=p("series/wheel_displacement_m"),
+                                       name="Wheel displacement [m]"))
+        if self.q is not None:
+            tabs.append(rrb.TimeSeriesView(origin=p("series/body_bounce_m"),
+                                           name="Car body / bogie bounce [m] (reconstructed)"))
+        tabs.append(rrb.TextDocumentView(origin=p("about"), name="About"))
+        return rrb.Horizontal(
+            rrb.Spatial3DView(origin=p("world"),
+                              name=f"Track and vehicle (vertical x{self.scale:g})"),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin=p("series/contact_force_N"), name="Contact force [N]"),
+                rrb.TimeSeriesView(origin=p("series/rail_deflection_m"),
+                                   name="Rail deflection under the wheels [m]"),
+                rrb.Tabs(*tabs),
+            ),
+            column_shares=[3, 2], name=name or sc.name,
+        )
+
+
+def _log_ensemble(rec, ens: EnsembleDAF) -> None:
+    import rerun as rr
+
+    ids = np.asarray(ens.sample_id, dtype=np.int64)
+    daf = np.asarray(ens.daf, dtype=float)
+    ok = np.isfinite(daf)
+    ids, daf, speed = ids[ok], daf[ok], np.asarray(ens.speed_kmh, dtype=float)[ok]
+    if not len(daf):
+        return
+    o = np.argsort(ids, kind="stable")
+    rec.log("/ensemble/daf", rr.SeriesPoints(names=["DAF"], marker_sizes=[2.0]), static=True)
+    rec.send_columns("/ensemble/daf", indexes=[rr.TimeColumn("sample", sequence=ids[o])],
+                     columns=rr.Scalars.columns(scalars=daf[o]))
+    rec.log("/ensemble/speed_kmh", rr.SeriesPoints(names=["speed [km/h]"], marker_sizes=[2.0]),
+            static=True)
+    rec.send_columns("/ensemble/speed_kmh", indexes=[rr.TimeColumn("sample", sequence=ids[o])],
+                     columns=rr.Scalars.columns(scalars=speed[o]))
+    lo, hi = float(daf.min()), float(daf.max())
+    n_bins = int(min(50, max(5, math.ceil(math.sqrt(len(daf))))))
+    counts, edges = np.histogram(daf, bins=n_bins, range=(lo, hi if hi > lo else lo + 1e-3))
+    rec.log("/ensemble/daf_histogram", rr.BarChart(counts.astype(np.float64),
+                                                   abscissa=0.5 * (edges[1:] + edges[:-1])),
+            static=True)
+    thr = ", ".join(f"P(DAF > {t:g}) = {np.mean(daf > t):.3f}" for t in ens.thresholds)
+    rec.log("/ensemble/about", rr.TextDocument(
+        f"# DAF over {len(daf)} samples\n\nmin {lo:.3f}, median {np.median(daf):.3f}, "
+        f"max {hi:.3f}. {thr}\n\n`/ensemble/daf` on the `sample` timeline (sample id); "
+        "`/ensemble/daf_histogram`: counts per DAF bin (x axis: bin centre DAF). The other "
+        "tabs are the most severe samples, re-run with recording on.",
+        media_type="text/markdown"), static=True)
+
+
+def _ensemble_blueprint():
+    import rerun.blueprint as rrb
+
+    return rrb.Horizontal(
+        rrb.Vertical(rrb.BarChartView(origin="/ensemble/daf_histogram",
+                                      name="DAF distribution (counts)"),
+                     rrb.TextDocumentView(origin="/ensemble/about", name="Summary")),
+        rrb.Vertical(rrb.TimeSeriesView(origin="/ensemble/daf", name="DAF per sample"),
+                     rrb.TimeSeriesView(origin="/ensemble/speed_kmh", name="Speed per sample")),
+        name="ensemble")
+
+
+def write_recording(results: RunResult | Sequence[RunResult], path: str | Path, *,
+                    names: Sequence[str] | None = None, every: int | None = None,
+                    scale: float | None = None, spawn: bool = False,
+                    ensemble: EnsembleDAF | None = None, spawn_port: int = 9876) -> Path:
+    """Write ``results`` (one RunResult, or several as separate entity trees) to ``path``.
+
+    names
+        Entity roots, one per result (default: the root for a single result, ``case_k``
+        for several; ``/`` and spaces are replaced).
+    every
+        One 3-D frame per ``every`` recorded steps (default: at most ``MAX_AUTO_FRAMES``
+        frames); the time series keep every recorded step.
+    scale
+        Vertical exaggeration of the 3-D view (default: a round factor per result).
+    spawn
+        Also stream to a Rerun viewer (``rr.spawn``) when a display is available; without a
+        display only the file is written.
+    ensemble
+        DAF of every sample of a Monte Carlo run, logged under ``/ensemble``.
+
+    Returns the path. Raises RecordingError if Rerun is disabled or nothing was written.
+    The file appears complete or not at all (written under a temporary name, then moved).
+    """
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    if isinstance(results, RunResult):
+        results = [results]
+    results = list(results)
+    if names is None:
+        names = [""] if len(results) == 1 else [f"case_{k}" for k in range(len(results))]
+    if len(names) != len(results):
+        raise ValueError(f"{len(names)} names for {len(results)} results")
+    roots = ["/" + str(n).strip("/").replace("/", "_").replace(" ", "_") if n else ""
+             for n in names]
+    if len(set(roots)) != len(roots):
+        raise ValueError(f"entity roots must differ: {roots}")
+    if every is not None and every < 1:
+        raise ValueError(f"every must be >= 1, got {every}")
+    path = Path(path)
+    check_enabled()
+    trees = [_Tree(r, root, every, scale) for r, root in zip(results, roots)]
+    views = ([_ensemble_blueprint()] if ensemble is not None else []) + [
+        t.blueprint(name=(root.strip("/") or None)) for t, root in zip(trees, roots)]
+    layout = views[0] if len(views) == 1 else rrb.Tabs(*views)
+    bp = rrb.Blueprint(layout, rrb.TimePanel(timeline="position_mm"), collapse_panels=False)
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    rec = rr.RecordingStream("tmem")
+    viewer = spawn and display_available()
+    if viewer:
+        rr.spawn(port=spawn_port, connect=False)
+        rec.set_sinks(rr.FileSink(str(tmp)),
+                      rr.GrpcSink(f"rerun+http://127.0.0.1:{spawn_port}/proxy"),
+                      default_blueprint=bp)
+    else:
+        rec.save(str(tmp), default_blueprint=bp)
+    if len(results) == 1:
+        rec.send_recording_name(results[0].scenario.name)
+    try:
+        if ensemble is not None:
+            _log_ensemble(rec, ensemble)
+        for t in trees:
+            t.log(rec)
+    finally:
+        rec.flush(timeout_sec=30.0)
+        rec.disconnect()
+    if not tmp.exists() or tmp.stat().st_size == 0:
+        raise RecordingError(f"Rerun wrote nothing to {path} (is RERUN={os.environ.get('RERUN')!r} "
+                             "set?)")
+    os.replace(tmp, path)
+    return path
+
+
+def spawn_note(spawn: bool) -> str | None:
+    """A message for ``--spawn`` without a display (None when there is nothing to say)."""
+    if spawn and not display_available():
+        return ("no display (DISPLAY/WAYLAND_DISPLAY unset): the recording was only written; "
+                "open it with `rerun FILE.rrd`" + ("" if shutil.which("rerun") else
+                                                  " or `python -m rerun FILE.rrd`"))
+    return None
+
+
+# ------------------------------------------------------------------------------ ensembles
+def worst_samples(samples_file: str | Path, n: int) -> list[int]:
+    """Ids of the ``n`` samples with the largest DAF (diverged samples excluded)."""
+    import pyarrow.parquet as pq
+
+    t = pq.read_table(samples_file, columns=["sample_id", "daf", "status"])
+    ids = np.asarray(t.column("sample_id").to_numpy())
+    daf = np.asarray(t.column("daf").to_numpy(zero_copy_only=False), dtype=float)
+    ok = (np.array(t.column("status").to_pylist()) == "ok") & np.isfinite(daf)
+    ids, daf = ids[ok], daf[ok]
+    order = np.lexsort((ids, -daf))  # largest DAF first, ties by id
+    return [int(i) for i in ids[order[:n]]]
+
+
+def record_worst_samples(out_dir: str | Path, base: dict, spec, path: str | Path, n: int = 3, *,
+                         every: int | None = None, spawn: bool = False) -> tuple[Path, list[int]]:
+    """Re-run the ``n`` most severe samples of the Monte Carlo run in ``out_dir`` (from its
+    samples.parquet) with recording on, and write them with the DAF distribution of all
+    samples to ``path``. A sample depends only on the seed and its id, so the re-run is the
+    sample of the table. Returns (path, sample ids recorded, most severe first)."""
+    import pyarrow.parquet as pq
+
+    from .ensemble import draw_sample, sample_scenario
+    from .simulate import run_batch
+
+    out_dir = Path(out_dir)
+    samples_file = out_dir / "samples.parquet"
+    ids = worst_samples(samples_file, n)
+    check_enabled()
+    draws = [draw_sample(spec, i) for i in ids]
+    results = run_batch([sample_scenario(base, d) for d in draws], record=True) if ids else []
+    t = pq.read_table(samples_file, columns=["sample_id", "daf", "speed_kmh"])
+    ens = EnsembleDAF(np.asarray(t.column("sample_id").to_numpy()),
+                      np.asarray(t.column("daf").to_numpy(zero_copy_only=False), dtype=float),
+                      np.asarray(t.column("speed_kmh").to_numpy(zero_copy_only=False), dtype=float),
+                      tuple(spec.thresholds))
+    write_recording(results, path, names=[f"sample_{i}" for i in ids], every=every, spawn=spawn,
+                    ensemble=ens)
+    return Path(path), ids
