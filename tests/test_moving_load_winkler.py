@@ -96,7 +96,7 @@ def _final_rail_state(results, n_dof: int, wheel_dof: int) -> np.ndarray:
     last = np.array([rr.rail_deflection[-1, 0] for rr in results])
     ok = np.isfinite(last) & ~np.array([rr.diverged for rr in results])
     for shape, eng in simulate._ENGINES.items():
-        if shape[:2] != (len(results), n_dof):
+        if shape[1] != n_dof or shape[0] < len(results):  # shape[0]: the batch capacity
             continue
         u = eng.rail_deflection() if hasattr(eng, "rail_deflection") else eng.u.to_numpy()
         u = u[: len(results), :n_dof]

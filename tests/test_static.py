@@ -129,9 +129,13 @@ def _tmem_static(track: str, x0: float, h: float) -> dict:
     slots = [slot_of(int(i), inst.n_slots) for i in idx]
     r = idx * SPACING - inst.s_init
     y_pad = []
-    for ri in r:
-        d, ny, _ = pad_shape(inst, float(ri))
-        y_pad.append(ny @ inst.u0[d : d + 4])
+    for ri, sl in zip(r, slots):
+        d, ny, _, soft = pad_shape(inst, float(ri))
+        # the rail at the pad: the interpolated deflection less the in-element part g P,
+        # with P = soft k1 (N u - y_s) and g = (1 / soft - 1) / k1
+        yi = ny @ inst.u0[d : d + 4]
+        force = soft * sc.track.k1 * (yi - inst.ys0[sl])
+        y_pad.append(yi - (1.0 / soft - 1.0) / sc.track.k1 * force)
     return {
         "scenario": sc,
         "inst": inst,
@@ -204,53 +208,37 @@ def test_sleepers_on_nodes_match_independent_solution(track, position, h):
 
 @pytest.mark.parametrize("position", POSITIONS)
 @pytest.mark.parametrize("track", TRACKS)
-def test_sleepers_inside_elements_lack_the_in_element_compliance(track, position):
+def test_sleepers_inside_elements_match_with_in_element_compliance(track, position):
     """With sleepers inside elements (h = 0.25, 0.125, 0.0625 m) the pad forces enter through
     the cubic shape functions, which cannot represent the shear kink under a point force
-    (SPEC section 2): each pad sees a rail too stiff by the compliance g(xi) of its element
-    clamped at both nodes. To first order this lowers the deflection under the load by
-    sum_i F_i^2 g(xi_i) / P (Castigliano: d(P y_load)/dc_i = F_i^2 with pad forces F_i of the
-    exact solution). Checked:
-
-    * the measured error equals that estimate within 2 % (the second-order remainder is of
-      relative size g k_support ~ 1 % at h = 0.25; measured within 0.7 %), so the whole
-      difference is the missing in-element compliance;
-    * the error shrinks with the element, to first order in h (same xi on every mesh):
-      |error(0.0625)| < 0.3 |error(0.25)| (measured 0.24);
-    * the deflection under the load is within 1 % at h = 0.25 (measured 0.35 % over a sleeper,
-      0.55-0.60 % at mid-span), and the sleeper displacements within g(1/2) k_support ~ 1.2 %
-      of the largest (the relative change of a pad force when its support path, k_support the
-      series stiffness of pad, ballast and subgrade, is stiffened by the largest missing
-      compliance g(1/2) ~ h / (4 kappa G A); measured 0.14-0.35 %), shrinking by more than
-      half from h = 0.25 to 0.0625 m.
-    """
+    (SPEC section 2). tmem puts each pad in series with the missing compliance g(xi) (the
+    element clamped at both nodes, exact), so the static solution is exact again: deflection
+    under the load, rail at each pad, sleeper and ballast displacements equal the independent
+    solution to 1e-9 (measured ~1e-13). Without the correction the deflection under the load
+    was 0.35-0.6 % low at h = 0.25 (equal, within 2 %, to the first-order estimate
+    sum_i F_i^2 g(xi_i) / P): the check below would fail by five orders of magnitude."""
     x0 = POSITIONS[position]
     ref = _reference(track, x0)
     rail = _reference_track(track).rail
-    k_support = _series_support_stiffness(_reference_track(track))
-    errs, sleeper_errs = [], []
     for h in INSIDE:
         got = _tmem_static(track, x0, h)
         mesh = got["inst"].mesh
-        err = (got["y_load"] - ref["y_load"]) / ref["y_load"]
-        estimate = 0.0
+        missing = 0.0  # what the correction supplies, for the record of its size
         for i, force in zip(ref["sleeper_index"], ref["pad_force"]):
             r = i * SPACING - x0
             if mesh.r_rear < r < mesh.r_front:
                 _, xi = element_position(r, mesh.r_rear, h, mesh.n_elem)
-                estimate -= force * force * _clamped_element_compliance(rail, h, xi) / LOAD
-        estimate /= ref["y_load"]
-        assert err == pytest.approx(estimate, rel=0.02), f"h = {h}: error {err:.4e}, estimate {estimate:.4e}"
+                missing += force * force * _clamped_element_compliance(rail, h, xi) / LOAD
+        assert missing / ref["y_load"] > 1e-3 or h < 0.1  # the correction matters here
+        assert got["y_load"] == pytest.approx(ref["y_load"], rel=1e-9), f"h = {h}"
         ys_ref = _ref_at(ref, got["index"], "y_sleeper")
-        errs.append(abs(err))
-        sleeper_errs.append(np.abs(got["ys"] - ys_ref).max() / np.abs(ys_ref).max())
-    assert errs[0] > errs[1] > errs[2], f"errors {errs} do not shrink with the element {INSIDE}"
-    assert errs[2] < 0.3 * errs[0], f"errors {errs}: not first order in the element length"
-    assert errs[0] < 0.01
-    h0 = INSIDE[0]
-    g_max = _clamped_element_compliance(rail, h0, 0.5)
-    assert sleeper_errs[0] < g_max * k_support, f"sleepers {sleeper_errs}"
-    assert sleeper_errs[2] < 0.5 * sleeper_errs[0], f"sleepers {sleeper_errs}"
+        assert np.abs(got["ys"] - ys_ref).max() < 1e-9 * np.abs(ys_ref).max()
+        rail_ref = np.interp(got["index"] * SPACING, ref["x_rail"], ref["y_rail"])
+        on_ref = np.isin(np.round(got["index"] * SPACING, 9), np.round(ref["x_rail"], 9))
+        assert np.abs(got["y_pad"] - rail_ref)[on_ref].max() < 1e-9 * ref["y_load"]
+        if track == "ballasted":
+            yb_ref = _ref_at(ref, got["index"], "y_ballast")
+            assert np.abs(got["yb"] - yb_ref).max() < 1e-9 * np.abs(yb_ref).max()
 
 
 # --- (b) equilibrium, (c) symmetry ------------------------------------------------------

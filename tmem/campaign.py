@@ -43,9 +43,20 @@ class InProcessExecutor:
             on_done(k, rows)
 
 
+_TYPES = {
+    "sample_id": pa.int64(), "n_voids": pa.int64(), "void_sleepers": pa.list_(pa.int64()),
+    "void_gaps_m": pa.list_(pa.float64()), "void_losses": pa.list_(pa.float64()),
+    "tensionless_ballast": pa.bool_(), "contact_lost": pa.bool_(), "status": pa.string(),
+}
+
+
 def _table(rows: list[dict], meta: dict) -> pa.Table:
-    t = pa.Table.from_pylist(rows)
-    return t.replace_schema_metadata({b"tmem": json.dumps(meta).encode()})
+    """Rows -> table with a fixed schema (a batch whose samples have no voids must still
+    give list<int64> void columns, or batches would not concatenate)."""
+    names = list(rows[0]) if rows else []
+    schema = pa.schema([(k, _TYPES.get(k, pa.float64())) for k in names],
+                       metadata={b"tmem": json.dumps(meta).encode()})
+    return pa.Table.from_pylist(rows, schema=schema)
 
 
 def _write_parquet(path: Path, table: pa.Table) -> None:

@@ -165,15 +165,9 @@ def _print_summary(name: str, resolved: dict, summary: dict, out: Path) -> None:
 
 def _bundled(name: str) -> Path:
     """A scenario shipped with tmem (installed as package data, or in a source checkout)."""
-    try:
-        from importlib.resources import files
+    from .scenario import bundled_path
 
-        path = Path(str(files("tmem.scenarios") / name))
-        if path.exists():
-            return path
-    except (ModuleNotFoundError, TypeError):
-        pass
-    return Path(__file__).resolve().parent.parent / "scenarios" / name
+    return bundled_path(name)
 
 
 @app.command()
@@ -279,6 +273,116 @@ def _progress_bar(total: int):
         prog.update(task, completed=done, rate=f"{rate:.1f} samples/s" if rate else "")
 
     return prog, update
+
+
+@app.command()
+def sweep(
+    scenario: Annotated[Path, typer.Argument(
+        help="Base scenario TOML (its voids are replaced per case), e.g. "
+             "scenarios/paper_4_2_case1.toml.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")],
+    cases: Annotated[str, typer.Option(
+        "--cases", help='Section 4.2 cases: "1-9", "1,2,4", "1-3,7". Case 1 = one hanging '
+                        "sleeper; case k >= 2 = two, with k - 1 supported between.")] = "1-9",
+    speeds_kmh: Annotated[str, typer.Option(
+        "--speeds-kmh", help='Speeds [km/h]: start:stop:step (stop included) or a list, '
+                             '"200:400:20", "320", "250,320".')] = "200:400:20",
+    figure_speed_kmh: Annotated[Optional[float], typer.Option(
+        "--figure-speed-kmh", help="Speed [km/h] of the contact-force figure (a grid speed; "
+                                   "default: the one nearest 320).")] = None,
+    set_: Annotated[Optional[list[str]], typer.Option(
+        "--set", help="Override a base-scenario key, dotted.key=value (value read as TOML).")] = None,
+) -> None:
+    """Pattern x speed grid of the paper's section 4.2 cases, run as one batched ensemble.
+
+    Writes sweep.csv (one row per case and speed), fig6_contact_force.png (cases 1-6 at one
+    speed) and fig7_daf.png (DAF per case for every speed) into --out; prints the DAF table.
+    """
+    from .sweep import GridError, build_grid, parse_cases, parse_speeds, run_sweep, write_outputs
+
+    try:
+        grid_cases, speeds = parse_cases(cases), parse_speeds(speeds_kmh)
+        points = build_grid(scenario, grid_cases, speeds, set_ or (), figure_speed_kmh)
+    except (GridError, ScenarioError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(code=2) from None
+
+    typer.echo(f"sweep: {len(grid_cases)} cases x {len(speeds)} speeds = {len(points)} "
+               "instances in one batch", err=True)
+    bar, progress = _steps_progress_bar()
+    with bar:
+        results = run_sweep(points, progress)
+    rows, files = write_outputs(out, points, results)
+    _print_sweep_table(rows)
+    typer.echo(f"written            {', '.join(str(f) for f in files)}")
+    bad = [(r.case, r.speed_kmh) for r in rows if r.diverged]
+    if bad:
+        typer.echo(f"warning: {len(bad)} instance(s) diverged (NaN in sweep.csv): "
+                   f"(case, km/h) {bad[:10]}", err=True)
+
+
+def _steps_progress_bar():
+    """A rich progress bar on stderr over instance-steps (what ``run_batch`` reports)."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    prog = Progress(TextColumn("instance-steps"), BarColumn(),
+                    TextColumn("{task.percentage:>3.0f} %"), TimeElapsedColumn(),
+                    TextColumn("ETA"), TimeRemainingColumn(), console=Console(stderr=True))
+    task = prog.add_task("sweep", total=None)
+
+    def update(done: int, total: int) -> None:
+        prog.update(task, completed=done, total=total)
+
+    return prog, update
+
+
+def _print_sweep_table(rows) -> None:
+    import numpy as np
+
+    from .sweep import daf_table
+
+    cases, speeds, daf = daf_table(rows)
+    typer.echo("DAF = max contact force / static wheel load"
+               f" ({rows[0].static_wheel_load_N / 1e3:.2f} kN)" if rows else "")
+    typer.echo("speed_kmh " + " ".join(f"{'case ' + str(c):>8}" for c in cases)
+               + "   lowest  highest")
+    for i, v in enumerate(speeds):
+        row = daf[i]
+        ok = np.isfinite(row)
+        low = cases[int(np.nanargmin(row))] if ok.any() else "-"
+        high = cases[int(np.nanargmax(row))] if ok.any() else "-"
+        typer.echo(f"{v:9g} " + " ".join(f"{d:8.4f}" for d in row) + f"   {low!s:>6}  {high!s:>7}")
+
+
+@app.command()
+def verify(
+    json_out: Annotated[bool, typer.Option("--json", help="Print the checks as JSON only.")] = False,
+    rung: Annotated[Optional[list[int]], typer.Option(
+        "--rung", help="Run only this rung (1-5), repeatable. Default: all.")] = None,
+) -> None:
+    """Run the verification ladder (SPEC section 4) and print check, measured, expected,
+    tolerance and pass for every check. Exits 1 if any check fails (a few minutes)."""
+    from .verify import RUNGS, format_table, run_ladder
+
+    chosen = sorted(set(rung or RUNGS))
+    unknown = [k for k in chosen if k not in RUNGS]
+    if unknown:
+        typer.echo(f"error: --rung: no rung {unknown[0]} (rungs are {', '.join(map(str, RUNGS))})",
+                   err=True)
+        raise typer.Exit(code=2)
+
+    def progress(line: str) -> None:
+        typer.echo(line, err=True)
+
+    with _stdout_to_stderr():
+        checks = run_ladder(chosen, progress)
+    if json_out:
+        typer.echo(json.dumps([c.as_dict() for c in checks]))
+    else:
+        typer.echo(format_table(checks))
+    if not all(c.passed for c in checks):
+        raise typer.Exit(code=1)
 
 
 def main() -> None:

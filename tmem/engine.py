@@ -43,7 +43,7 @@ CONTACT_PRESCRIBED, CONTACT_HERTZ, CONTACT_LINEAR = 0, 1, 2
 SLOT_OFFSET = 1 << 20
 
 PARAMS = ("dt V h phi r_rear r_front Ls k1 c1 k2 c2 k3 c3 kbs cbs ms_inv mb_inv gs gb sw cf "
-          "yr_far ys_far yb_far a0 a1 a2 a3 a4 a5 a6 a7 G kH amp lam s_init").split()
+          "yr_far ys_far yb_far a0 a1 a2 a3 a4 a5 a6 a7 G kH amp lam s_init EI kGA").split()
 IPARAMS = ("contact nvoid n_elem sleepers tensionless rec_start rec_every hi_prev n_total "
            "diverged").split()
 PIDX = {k: i for i, k in enumerate(PARAMS)}
@@ -187,6 +187,20 @@ class BatchEngine:
         return n, dn
 
     @ti.func
+    def local_compliance(self, xi, h, EI, kGA):
+        """In-element compliance g(xi) of a point force (tmem.rail.in_element_compliance)."""
+        la = ti.max(xi * h, 1e-12 * h)
+        lb = ti.max((1.0 - xi) * h, 1e-12 * h)
+        pa = 12.0 * EI / (kGA * la * la)
+        pb = 12.0 * EI / (kGA * lb * lb)
+        ka = EI / (la * la * la * (1.0 + pa))
+        kb = EI / (lb * lb * lb * (1.0 + pb))
+        k11 = 12.0 * (ka + kb)
+        k12 = -6.0 * la * ka + 6.0 * lb * kb
+        k22 = (4.0 + pa) * la * la * ka + (4.0 + pb) * lb * lb * kb
+        return k22 / (k11 * k22 - k12 * k12)
+
+    @ti.func
     def support(self, d, dd, k2, c2, phi, gap, tl):
         """Support force under a sleeper (tmem.track.support_force)."""
         f = phi * (k2 * d + c2 * dd)
@@ -277,6 +291,8 @@ class BatchEngine:
         k1 = self.par[b, PIDX["k1"]]
         c1 = self.par[b, PIDX["c1"]]
         yr_far = self.par[b, PIDX["yr_far"]]
+        EI = self.par[b, PIDX["EI"]]
+        kGA = self.par[b, PIDX["kGA"]]
         n_el = self.ipar[b, IIDX["n_elem"]]
         for i in range(lo, hi + 1):
             sl = self.slot(i)
@@ -299,8 +315,10 @@ class BatchEngine:
                 yr += N[k] * up
                 sr += dN[k] * up
                 vr += N[k] * (vk + dt * ak)
-            # Eq. 1a/1c: the pad damper sees dy/dt at fixed x = y_t - V y_r
-            P = k1 * (yr - ys) + c1 * (vr - V * sr - vsp)
+            # Eq. 1a/1c: the pad damper sees dy/dt at fixed x = y_t - V y_r; the pad acts in
+            # series with the rail's in-element compliance g (exact static deflection)
+            gl = self.local_compliance(z - e, h, EI, kGA)
+            P = (k1 * (yr - ys) + c1 * (vr - V * sr - vsp)) / (1.0 + k1 * gl)
             self.P[b, sl] = P
             for k in ti.static(range(4)):
                 self.R[g, p0 + k][l] -= N[k] * P

@@ -78,11 +78,14 @@ class Instance:
         return force / c.k_H
 
 
-def pad_shape(inst: Instance, r: float) -> tuple[int, np.ndarray, np.ndarray]:
-    """First DOF of the element holding point r, and Ny, dNy/dr there (shape (4,))."""
+def pad_shape(inst: Instance, r: float) -> tuple[int, np.ndarray, np.ndarray, float]:
+    """First DOF of the element holding point r, Ny and dNy/dr there (shape (4,)), and the
+    factor 1 / (1 + k1 g) by which the rail's in-element compliance g softens the pad."""
     e, xi = element_position(r, inst.mesh.r_rear, inst.mesh.h, inst.mesh.n_elem)
     ny, dny = rl.deflection_shape(xi, inst.mesh.h, inst.bands.phi)
-    return 2 * e, ny, dny
+    rail = inst.track.rail
+    g = float(rl.in_element_compliance(xi, inst.mesh.h, rail.EI, rail.kappa_GA))
+    return 2 * e, ny, dny, 1.0 / (1.0 + inst.track.k1 * g)
 
 
 def build_instance(sc: Scenario) -> Instance:
@@ -180,14 +183,15 @@ def _solve_static(inst: Instance, lo: int, hi: int) -> _StaticState:
         A = np.zeros((N, N))
         A[:n, :n] = K0
         rhs = f.copy()
-        for k, (d, ny, _) in enumerate(pads):
+        for k, (d, ny, _, soft) in enumerate(pads):
             js, sl = n + k, slice(d, d + 4)
-            A[sl, sl] += tr.k1 * np.outer(ny, ny)
-            A[sl, js] -= tr.k1 * ny
-            A[js, sl] -= tr.k1 * ny
-            A[js, js] += tr.k1
-            rhs[sl] -= tr.k1 * ny * yr_far
-            rhs[js] += tr.k1 * yr_far + sw * tr.m_s * GRAVITY
+            k1 = tr.k1 * soft
+            A[sl, sl] += k1 * np.outer(ny, ny)
+            A[sl, js] -= k1 * ny
+            A[js, sl] -= k1 * ny
+            A[js, js] += k1
+            rhs[sl] -= k1 * ny * yr_far
+            rhs[js] += k1 * yr_far + sw * tr.m_s * GRAVITY
             phi, gap, _tl = inst.support_params(lo + k)
             k2 = tr.k2 * phi * active[k]
             A[js, js] += k2
@@ -222,12 +226,13 @@ def _solve_static(inst: Instance, lo: int, hi: int) -> _StaticState:
     u = sol[:n]
     ys_slots, yb_slots, as_v = np.zeros(inst.n_slots), np.zeros(inst.n_slots), np.zeros(inst.n_slots)
     rv = np.zeros(n)  # rail load per unit V in the static state: pad dampers, Winkler damper
-    for k, (d, ny, dny) in enumerate(pads):
+    for k, (d, ny, dny, soft) in enumerate(pads):
         s = slot_of(lo + k, inst.n_slots)
         ys_slots[s], yb_slots[s] = ys[k], yb[k]
         sr = dny @ u[d : d + 4]
-        rv[d : d + 4] += ny * tr.c1 * sr  # pad force -c1 V y_r acts up on the sleeper...
-        as_v[s] = -tr.c1 * sr / tr.m_s  # ... and down on the rail: P = k1(...) - c1 V y_r
+        # at rest the pad force gains -c1 V y_r (soft-scaled): down on the sleeper, up on the rail
+        rv[d : d + 4] += ny * tr.c1 * soft * sr
+        as_v[s] = -tr.c1 * soft * sr / tr.m_s
     rv += cf * rl.band_matvec(bands.Wd, u)
     rv2 = rl.band_matvec(bands.Kc, u)
     Mlu = _mass_factor(bands, mesh)

@@ -11,6 +11,14 @@
     Running P95 and its distribution-free CI against the number of samples (log axis):
     has the Monte Carlo estimate settled?
 
+and of a pattern x speed sweep (``tmem sweep``, :func:`write_sweep_plots`):
+
+``fig6_contact_force.png``
+    Contact force of the front wheel against its position near the hanging sleepers, one
+    panel per case, at one speed (the source paper's Fig. 6).
+``fig7_daf.png``
+    DAF per case, one line per speed, and DAF against speed, one line per case (Fig. 7).
+
 Each file is drawn to ``name.tmp.png`` in ``out_dir`` and moved into place with
 ``os.replace``, so a reader never sees a half-written image.
 """
@@ -30,10 +38,11 @@ import numpy as np  # noqa: E402
 
 from .stats import running_quantile, wilson_interval  # noqa: E402
 
-__all__ = ["write_plots", "PLOT_FILES", "DPI"]
+__all__ = ["write_plots", "write_sweep_plots", "PLOT_FILES", "SWEEP_PLOT_FILES", "DPI"]
 
 PLOT_FILES = ("daf_histogram.png", "daf_vs_speed.png", "exceedance.png",
               "p95_convergence.png")
+SWEEP_PLOT_FILES = ("fig6_contact_force.png", "fig7_daf.png")
 DPI = 120
 
 
@@ -205,3 +214,91 @@ def write_plots(out_dir, daf, speed_kmh, summary: dict,
         lambda: _convergence(x, summary),
     ]
     return [_save(make(), out_dir, name) for name, make in zip(PLOT_FILES, makers)]
+
+
+# ---------------------------------------------------------------------------------------
+# Pattern x speed sweeps
+
+
+def _case_label(case: int) -> str:
+    return "case 1: one void" if case == 1 else f"case {case}: {case - 1} supported between"
+
+
+def _fig6(series, speed_kmh: float, static_load: float):
+    cases = sorted(series)
+    ncol = 2 if len(cases) > 1 else 1
+    nrow = (len(cases) + ncol - 1) // ncol
+    fig, axes = plt.subplots(nrow, ncol, figsize=(11, 2.4 * nrow + 0.8), sharex=True,
+                             sharey=True, squeeze=False)
+    for ax, case in zip(axes.flat, cases):
+        x, f, voids = series[case]
+        ax.plot(x, f / 1e3, color="tab:blue", lw=1.0)
+        k = int(np.argmax(f))
+        ax.plot(x[k], f[k] / 1e3, "v", color="tab:red", ms=5)
+        ax.annotate(f"{f[k] / 1e3:.1f} kN", (x[k], f[k] / 1e3), textcoords="offset points",
+                    xytext=(6, -2), fontsize=8, color="tab:red")
+        for i, xv in enumerate(voids):
+            ax.axvline(xv, color="0.4", ls=":", lw=1.0, label="hanging sleeper" if i == 0 else None)
+        ax.axhline(static_load / 1e3, color="0.7", lw=0.8, label="static wheel load")
+        ax.set_title(_case_label(case), fontsize=10)
+        ax.grid(alpha=0.3)
+    for ax in axes.flat[len(cases):]:
+        ax.set_visible(False)
+    for ax in axes[-1]:
+        ax.set_xlabel("front-wheel position x [m]")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("contact force [kN]")
+    axes.flat[0].legend(fontsize=8, loc="lower left")
+    fig.suptitle(f"Front-wheel contact force near the hanging sleepers at {speed_kmh:g} km/h")
+    return fig
+
+
+def _fig7(cases, speeds_kmh, daf):
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.8))
+    cmap = plt.get_cmap("viridis")
+    for i, v in enumerate(speeds_kmh):
+        a.plot(cases, daf[i], "o-", ms=3, lw=1.0,
+               color=cmap(i / max(1, len(speeds_kmh) - 1)), label=f"{v:g} km/h")
+    a.set_xticks(cases)
+    a.set_xlabel("case (case k >= 2: k - 1 supported sleepers between two voids)")
+    a.set_ylabel("DAF = max contact force / static wheel load [-]")
+    a.set_title("DAF per case, one line per speed")
+    a.legend(fontsize=7, ncol=2)
+    a.grid(alpha=0.3)
+    cmap = plt.get_cmap("tab10")
+    for j, c in enumerate(cases):
+        b.plot(speeds_kmh, daf[:, j], "o-", ms=3, lw=1.4 if c in (1, 2) else 1.0,
+               color=cmap(j % 10), label=f"case {c}")
+    b.set_xlabel("speed [km/h]")
+    b.set_ylabel("DAF [-]")
+    b.set_title("DAF against speed, one line per case")
+    b.legend(fontsize=7, ncol=2)
+    b.grid(alpha=0.3)
+    return fig
+
+
+def write_sweep_plots(out_dir, cases, speeds_kmh, daf, series=None, figure_speed_kmh=None,
+                      static_load=None) -> list[Path]:
+    """Draw the sweep figures into ``out_dir`` (created if missing).
+
+    Parameters
+    ----------
+    cases : sequence of int, shape (n_cases,); speeds_kmh : sequence, shape (n_speeds,) [km/h]
+    daf : array_like, shape (n_speeds, n_cases) [-], NaN where an instance diverged
+    series : dict case -> (x [m] (n,), contact force [N] (n,), void positions [m]), the
+        front wheel at ``figure_speed_kmh``; Fig. 6 is drawn only when given and non-empty
+    static_load : static wheel load [N], marked in Fig. 6
+
+    Returns the written files (Fig. 6 first when drawn).
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    daf = np.asarray(daf, dtype=float)
+    if daf.shape != (len(speeds_kmh), len(cases)):
+        raise ValueError(f"daf must have shape (n_speeds, n_cases), got {daf.shape}")
+    written = []
+    if series:
+        written.append(_save(_fig6(series, float(figure_speed_kmh), float(static_load)),
+                             out_dir, SWEEP_PLOT_FILES[0]))
+    written.append(_save(_fig7(list(cases), list(speeds_kmh), daf), out_dir, SWEEP_PLOT_FILES[1]))
+    return written

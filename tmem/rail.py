@@ -83,6 +83,27 @@ def shape_functions(xi: np.ndarray, h: float, phi: float):
     return ny, dny, npsi, dnpsi
 
 
+def in_element_compliance(xi, h: float, EI: float, kappa_GA: float):
+    """Local compliance g(xi) [m/N] of a point force inside an element.
+
+    The cubic deflection of the element cannot represent the kink of the exact Timoshenko
+    deflection under a point force inside it. The missing part is the deflection at the
+    force of the element *clamped at both ends*: g = 1 / (stiffness of the load point), found
+    exactly by splitting the element at xi into two interdependent elements (exact in statics)
+    and condensing their clamped ends. Zero at the nodes. A pad force P applied at xi then
+    meets the rail at N(xi)^T u - g(xi) P (SPEC section 2, "Point forces inside elements").
+    """
+    xi = np.asarray(xi, dtype=float)
+    a = np.maximum(xi * h, 1e-12 * h)
+    b = np.maximum((1.0 - xi) * h, 1e-12 * h)
+    pa, pb = 12.0 * EI / (kappa_GA * a * a), 12.0 * EI / (kappa_GA * b * b)
+    ka, kb = EI / (a**3 * (1.0 + pa)), EI / (b**3 * (1.0 + pb))
+    k11 = 12.0 * (ka + kb)
+    k12 = -6.0 * a * ka + 6.0 * b * kb
+    k22 = (4.0 + pa) * a * a * ka + (4.0 + pb) * b * b * kb
+    return k22 / (k11 * k22 - k12 * k12)
+
+
 def deflection_shape(xi: float, h: float, phi: float) -> tuple[np.ndarray, np.ndarray]:
     """Ny and dNy/dr at one point, each shape (4,): how a point force enters the element."""
     ny, dny, _, _ = shape_functions(np.array([xi]), h, phi)

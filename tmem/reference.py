@@ -205,20 +205,22 @@ class _Reference:
             z = (idx * tr.sleeper_spacing - s1 - inst.mesh.r_rear) / inst.mesh.h
             e = np.clip(np.floor(z).astype(int), 0, inst.mesh.n_elem - 1)
             ny, dny, _, _ = rl.shape_functions(z - e, inst.mesh.h, inst.bands.phi)
+            soft = 1.0 / (1.0 + tr.k1 * rl.in_element_compliance(z - e, inst.mesh.h, tr.rail.EI,
+                                                                  tr.rail.kappa_GA))
             d = 2 * e[:, None] + np.arange(4)
-            # pad (Eq. 1a/1c): P = k1 (y_r - y_s) + c1 (dy_r/dt|x - v_s), dy/dt|x = y_t - V y_r
-            P = tr.k1 * ((ny * x[d]).sum(1) + yr_far - x[js]) + tr.c1 * (
-                (ny * v[d]).sum(1) - V * (dny * x[d]).sum(1) - v[js])
+            # pad (Eq. 1a/1c): P = k1 (y_r - y_s) + c1 (dy_r/dt|x - v_s), dy/dt|x = y_t - V y_r,
+            # in series with the rail's in-element compliance (factor soft = 1 / (1 + k1 g))
+            P = soft * (tr.k1 * ((ny * x[d]).sum(1) + yr_far - x[js]) + tr.c1 * (
+                (ny * v[d]).sum(1) - V * (dny * x[d]).sum(1) - v[js]))
             np.add.at(res, d, ny * P[:, None])
             res[js] -= P
-            dP_du = tr.k1 * ny + tr.c1 * (a1 * ny - V * dny)
-            dP_ds = -(tr.k1 + tr.c1 * a1)
+            dP_du = soft[:, None] * (tr.k1 * ny + tr.c1 * (a1 * ny - V * dny))
+            dP_ds = -soft * (tr.k1 + tr.c1 * a1)
             rows += [np.broadcast_to(d[:, :, None], (len(idx), 4, 4)), d, np.broadcast_to(
                 js[:, None], d.shape), js]
             cols += [np.broadcast_to(d[:, None, :], (len(idx), 4, 4)), np.broadcast_to(
                 js[:, None], d.shape), d, js]
-            vals += [ny[:, :, None] * dP_du[:, None, :], ny * dP_ds, -dP_du,
-                     np.full(len(idx), -dP_ds)]
+            vals += [ny[:, :, None] * dP_du[:, None, :], ny * dP_ds[:, None], -dP_du, -dP_ds]
             # support under each sleeper
             phi, gap, tl = (np.array(t) for t in zip(*(inst.support_params(i) for i in idx)))
             dd, ddd = x[js] - x[jb], v[js] - v[jb]

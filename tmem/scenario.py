@@ -33,7 +33,7 @@ from typing import Any
 
 from .model import Contact, Irregularity, Numerics, Rail, Scenario, Track, Vehicle, Void
 
-__all__ = ["ScenarioError", "load_scenario", "scenario_from_dict"]
+__all__ = ["ScenarioError", "bundled_path", "load_scenario", "scenario_from_dict"]
 
 OVERRIDE_SOURCE = "--set"
 _REQUIRED = object()
@@ -625,6 +625,20 @@ def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> tuple[Scen
         return ScenarioError(key, message, source, _find_line(lines, key))
 
     return _build(data, path.stem, fail)
+
+
+def bundled_path(name: str) -> Path:
+    """A scenario file shipped with tmem (installed as package data ``tmem.scenarios``, or
+    ``scenarios/`` of a source checkout)."""
+    try:
+        from importlib.resources import files
+
+        path = Path(str(files("tmem.scenarios") / name))
+        if path.exists():
+            return path
+    except (ModuleNotFoundError, TypeError):
+        pass
+    return Path(__file__).resolve().parent.parent / "scenarios" / name
 
 
 # ---------------------------------------------------------------------------------------

@@ -91,7 +91,8 @@ def _pack(inst: Instance) -> tuple[dict, dict]:
         yr_far=inst.y_far[0], ys_far=inst.y_far[1], yb_far=inst.y_far[2],
         G=sc.contact.G, kH=sc.contact.k_H,
         amp=irr.amplitude if irr.kind == "sine" else 0.0,
-        lam=irr.wavelength if irr.kind == "sine" else 1.0, s_init=inst.s_init, **{
+        lam=irr.wavelength if irr.kind == "sine" else 1.0, s_init=inst.s_init,
+        EI=tr.rail.EI, kGA=tr.rail.kappa_GA, **{
             k: c[k] for k in ("a0", "a1", "a2", "a3", "a4", "a5", "a6", "a7")},
     )
     contact = (CONTACT_PRESCRIBED if inst.vehicle.prescribed else

@@ -9,7 +9,9 @@ needs, with longer and finer sequences than a test can afford:
 * element size: peak per h at a fixed dt, change per halving, local rates;
 * truncated length: peak per length_ahead = length_behind.
 
-Each table is printed as it is done. Run from the repository root::
+The explicit part (sleepers, ballast, pads) limits dt in proportion to h: a run that
+diverges (h = 0.125 m at dt = 8e-5 s, h = 0.025 m at 2e-5 s) is marked and left out of the
+fits. Each table is printed as it is done. Run from the repository root::
 
     python tools/convergence_study.py                 # all three studies (several minutes)
     python tools/convergence_study.py --study h --h 0.5 0.25 0.125 0.0625 0.03125 --h-dt 1e-5
@@ -36,6 +38,7 @@ from tmem.scenario import load_scenario  # noqa: E402
 from tmem.simulate import run_batch  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "paper_4_2_case1.toml"
+WHEEL_OFFSETS = (0.0, 2.5, 18.0, 20.5)  # [m] behind the front wheel: 2 l2, 2 l1, 2 l1 + 2 l2
 # Void at sleeper 0: the segment front at the start, start - run_in + length_ahead, must stay
 # below 0, and the last wheel (20.5 m behind the front one) must pass x = 0 before the end.
 SHORT = dict(run_in_m=10.0, start_m=-3.0, passage_m=24.0, length_ahead_m=8.0, length_behind_m=8.0)
@@ -79,49 +82,67 @@ def study_dt(dts, h, stiff_shear):
     res = run_batch([scenario(stiff_shear, dt_s=dt, element_length_m=h) for dt in dts])
     wall = time.perf_counter() - t0
     ref = res[-1]
-    p = np.array([peak(r) for r in res])
-    rms = np.array([series_rms_error(r, ref, max(dts)) for r in res[:-1]])
     print(f"\n## time step (h = {h} m, reference dt = {dts[-1]:g} s, {wall:.1f} s)")
     print(f"{'dt [s]':>10} {'peak [N]':>14} {'peak - ref [N]':>15} {'rel':>10} {'series RMS err [N]':>19}")
-    for k, dt in enumerate(dts):
-        e = f"{rms[k]:19.3f}" if k < len(rms) else f"{'(ref)':>19}"
-        print(f"{dt:10.3g} {p[k]:14.3f} {p[k] - p[-1]:15.3f} {(p[k] - p[-1]) / p[-1]:10.2e} {e}")
-    err = np.abs(p[:-1] - p[-1])
-    ok = err > 0
-    print(f"observed order: peak error {rate(np.array(dts[:-1])[ok], err[ok]):.2f}, "
-          f"series RMS error {rate(dts[:-1], rms):.2f}")
-    for k in range(len(dts) - 2):
-        print(f"  local series rate {dts[k]:g} -> {dts[k + 1]:g}: {np.log2(rms[k] / rms[k + 1]):.2f}")
+    fit = []  # (dt, |peak error|, series RMS error) of the runs that did not diverge
+    for k, (dt, r) in enumerate(zip(dts, res)):
+        if r.diverged:
+            print(f"{dt:10.3g} {'diverged':>14}")
+            continue
+        pk = peak(r)
+        if k == len(dts) - 1:
+            print(f"{dt:10.3g} {pk:14.3f} {'(ref)':>15}")
+            continue
+        rms = series_rms_error(r, ref, max(dts))
+        fit.append((dt, abs(pk - peak(ref)), rms))
+        print(f"{dt:10.3g} {pk:14.3f} {pk - peak(ref):15.3f} {(pk - peak(ref)) / peak(ref):10.2e} {rms:19.3f}")
+    if len(fit) >= 2:
+        d, ep, er = map(np.asarray, zip(*fit))
+        ok = ep > 0
+        print(f"observed order (polyfit log-log): peak error {rate(d[ok], ep[ok]):.2f}, "
+              f"series RMS error {rate(d, er):.2f}")
+        for k in range(len(d) - 1):
+            print(f"  local series rate {d[k]:g} -> {d[k + 1]:g}: {np.log(er[k] / er[k + 1]) / np.log(d[k] / d[k + 1]):.2f}")
 
 
 def study_h(hs, dt, stiff_shear):
     print(f"\n## element size (dt = {dt:g} s)")
-    print(f"{'h [m]':>8} {'peak [N]':>14} {'change [N]':>12} {'rel change':>11} {'ratio':>7} {'wall [s]':>9}")
-    peaks = []
+    print(f"{'h [m]':>8} {'peak [N]':>14} {'change [N]':>12} {'rel change':>11} {'ratio':>7} "
+          f"{'wheel':>5} {'x [m]':>7} {'wall [s]':>9}")
+    hs_ok, peaks = [], []
     for h in hs:
         t0 = time.perf_counter()
         r = run_batch([scenario(stiff_shear, dt_s=dt, element_length_m=h)])[0]
+        if r.diverged:
+            print(f"{h:8.4g} {'diverged':>14}", flush=True)
+            continue
+        hs_ok.append(h)
         peaks.append(peak(r))
+        w = int(np.argmax(r.max_contact_force))
+        x = r.position[int(np.argmax(r.contact_force[:, w]))] - WHEEL_OFFSETS[w]
         ch = peaks[-1] - peaks[-2] if len(peaks) > 1 else float("nan")
         prev = peaks[-2] - peaks[-3] if len(peaks) > 2 else float("nan")
         print(f"{h:8.4g} {peaks[-1]:14.3f} {ch:12.3f} {ch / peaks[-1]:11.2e} "
-              f"{abs(prev / ch) if ch else float('inf'):7.2f} {time.perf_counter() - t0:9.1f}", flush=True)
+              f"{abs(prev / ch) if ch else float('inf'):7.2f} {w:5d} {x:7.3f} "
+              f"{time.perf_counter() - t0:9.1f}", flush=True)
     ch = np.abs(np.diff(peaks))
     if len(ch) >= 2 and np.all(ch > 0):
-        print(f"observed order of the change: {rate(np.asarray(hs[1:]), ch):.2f}")
+        print(f"observed order of the change (polyfit log-log): {rate(np.asarray(hs_ok[1:]), ch):.2f}")
 
 
 def study_length(lengths, dt, h, stiff_shear):
-    print(f"\n## truncated length (length_ahead = length_behind, dt = {dt:g} s, h = {h} m)")
-    print(f"{'L [m]':>7} {'run_in [m]':>10} {'peak [N]':>14} {'rel to longest':>15}")
+    # one run-in for all lengths, long enough that the void is ahead of the longest segment
+    run_in = max(SHORT["run_in_m"], max(lengths) - SHORT["start_m"] + 1.0)
+    print(f"\n## truncated length (length_ahead = length_behind, dt = {dt:g} s, h = {h} m, "
+          f"run_in = {run_in:g} m)")
+    print(f"{'L [m]':>7} {'peak [N]':>14} {'rel to longest':>15}")
     rows = []
     for L in lengths:
-        run_in = max(SHORT["run_in_m"], L - SHORT["start_m"] + 1.0)  # void ahead of the segment
         r = run_batch([scenario(stiff_shear, dt_s=dt, element_length_m=h, length_ahead_m=L,
                                 length_behind_m=L, run_in_m=run_in)])[0]
-        rows.append((L, run_in, peak(r)))
-    for L, run_in, pk in rows:
-        print(f"{L:7.3g} {run_in:10.3g} {pk:14.3f} {(pk - rows[-1][2]) / rows[-1][2]:15.2e}")
+        rows.append((L, peak(r)))
+    for L, pk in rows:
+        print(f"{L:7.3g} {pk:14.3f} {(pk - rows[-1][1]) / rows[-1][1]:15.2e}")
 
 
 def main() -> None:
