@@ -159,7 +159,8 @@ def build_track(sc: Scenario, n_per_bay: int, x_lo: float, x_hi: float) -> Fixed
         from each sleeper to the ground (or the sleeper mass, for M)."""
         r = [rows, seat, dof_s, seat, dof_s, dof_s]
         c = [cols, seat, dof_s, dof_s, seat, dof_s]
-        v = [np.tile(elem.ravel(), n_el)] + [np.full(n_sl, x) for x in (pad, pad, -pad, -pad, ground)]
+        v = [np.tile(elem.ravel(), n_el)]
+        v += [np.full(n_sl, x) for x in (pad, pad, -pad, -pad, ground)]
         return sp.coo_matrix((np.concatenate(v), (np.concatenate(r), np.concatenate(c))),
                              shape=(N, N)).tocsr()
 

@@ -36,10 +36,15 @@ def _dict_error(data: dict) -> ScenarioError:
 # --- bundled scenarios -------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.toml")), ids=lambda p: p.name)
+def _is_montecarlo(path: Path) -> bool:
+    return "[montecarlo]" in path.read_text()
+
+
+@pytest.mark.parametrize("path", [p for p in sorted(SCENARIOS.glob("*.toml"))
+                                  if not _is_montecarlo(p)], ids=lambda p: p.name)
 def test_bundled_scenario_loads(path: Path):
-    """Every scenario shipped in scenarios/ passes validation, and its resolved dict gives the
-    speed in both units and reloads to the same model (it is a complete scenario)."""
+    """Every deterministic scenario shipped in scenarios/ passes validation, and its resolved
+    dict gives the speed in both units and reloads to the same model (it is complete)."""
     scenario, resolved = load_scenario(path)
     assert scenario.name == resolved["name"]
     assert resolved["speed_mps"] == pytest.approx(scenario.speed)
@@ -47,6 +52,17 @@ def test_bundled_scenario_loads(path: Path):
     reloaded = {k: v for k, v in resolved.items() if k != "speed_kmh"}
     again, _ = scenario_from_dict(reloaded)
     assert again == scenario
+
+
+@pytest.mark.parametrize("path", [p for p in sorted(SCENARIOS.glob("*.toml"))
+                                  if _is_montecarlo(p)], ids=lambda p: p.name)
+def test_bundled_montecarlo_scenario_loads(path: Path):
+    """Every Monte Carlo scenario shipped in scenarios/ passes validation: its distributions
+    and every sample's reach (the extreme speeds with voids at both ends of the window)."""
+    from tmem.ensemble import load_montecarlo
+
+    base, spec, resolved = load_montecarlo(path)
+    assert spec.samples >= 1 and resolved["montecarlo"]["samples"] == spec.samples
 
 
 def test_bundled_files_present(scenarios_dir: Path):
@@ -292,7 +308,7 @@ def test_void_not_crossed_by_last_wheel():
     err = _error(overrides=["numerics.passage_m=25"])
     assert err.key == "voids[0].sleeper" and "passage_m" in err.message
     load_scenario(CASE1, ["numerics.passage_m=25.5"])  # exactly reaches it: fine
-    err = _error(overrides=["voids=[{sleeper=0}, {sleeper=8}]"])  # x = 4.8 > 4.5
+    err = _error(overrides=["voids=[{sleeper=0}, {sleeper=18}]"])  # x = 10.8 > -5 + 36 - 20.5
     assert err.key == "voids[1].sleeper" and "passage_m" in err.message
 
 
@@ -362,7 +378,7 @@ def test_voids_on_winkler_track():
 
 def test_record_every_below_passage_steps():
     """record_every must be fewer steps than the passage takes."""
-    n = 30.0 / (320 / 3.6 * 2e-5)  # 16875 steps
+    n = 36.0 / (320 / 3.6 * 2e-5)  # 20250 steps of the 36 m passage
     err = _error(overrides=[f"numerics.record_every={math.ceil(n)}"])
     assert err.key == "numerics.record_every"
     load_scenario(CASE1, [f"numerics.record_every={math.floor(n) - 1}"])

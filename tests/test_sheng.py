@@ -107,7 +107,8 @@ def test_fixed_frame_statics_are_exact_with_the_in_element_compliance(sheng, n_p
         assert static_deflection(trk, 1e5, x) == pytest.approx(y, rel=1e-12)
     assert static_deflection(trk, 1e5, 0.17, correction=False) < (1 - 5e-3) * exact[0.17]
     rail = sheng.track.rail
-    assert clamped_compliance(np.array([0.0, 1.0]), trk.h, rail.EI, rail.kappa_GA).tolist() == [0.0, 0.0]
+    ends = clamped_compliance(np.array([0.0, 1.0]), trk.h, rail.EI, rail.kappa_GA)
+    assert ends.tolist() == [0.0, 0.0]
 
 
 def test_fixed_frame_converges_in_mesh_and_time_step(fixed_frame):

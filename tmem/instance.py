@@ -12,6 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from . import rail as rl
 from .model import GRAVITY, Scenario
@@ -212,7 +214,9 @@ def _solve_static(inst: Instance, lo: int, hi: int) -> _StaticState:
             A[:, p] = 0.0
             A[p, p] = 1.0
             rhs[p] = 0.0
-        sol = np.linalg.solve(A, rhs)
+        # SuperLU, not LAPACK: the result must not depend on the BLAS thread count (an
+        # instance's numbers are bitwise reproducible in any process)
+        sol = spla.spsolve(sp.csc_matrix(A), rhs)
         ys = sol[n : n + ns]
         yb = sol[n + ns :] if nb else np.zeros(ns)
         new_active = active.copy()

@@ -242,6 +242,8 @@ def _fig6(series, speed_kmh: float, static_load: float):
         ax.axhline(static_load / 1e3, color="0.7", lw=0.8, label="static wheel load")
         ax.set_title(_case_label(case), fontsize=10)
         ax.grid(alpha=0.3)
+    far = max(max(v) for _, _, v in series.values())
+    axes.flat[0].set_xlim(-3.0, far + 8.0)  # near the voids: the front wheel's response
     for ax in axes.flat[len(cases):]:
         ax.set_visible(False)
     for ax in axes[-1]:

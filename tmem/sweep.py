@@ -141,8 +141,8 @@ def build_grid(path: Path, cases: Sequence[int], speeds_kmh: Sequence[float],
     points = []
     for v in speeds_kmh:
         for case in cases:
-            voids = ", ".join("{sleeper = %d, loss = 1.0, gap_m = 0.0}" % d["sleeper"]
-                              for d in case_voids(case))
+            voids = ", ".join("{" + ", ".join(f"{k} = {x!r}" for k, x in d.items()) + "}"
+                              for d in case_voids(case))  # as TOML inline tables
             try:
                 sc, _ = load_scenario(path, [*overrides, f"voids = [{voids}]",
                                              f"speed_kmh = {v!r}"])
@@ -228,7 +228,8 @@ def read_csv(path: Path) -> list[SweepRow]:
             daf = float(d["daf"])
             rows.append(SweepRow(
                 case=int(d["case"]), n_between=int(d["n_between"]) if d["n_between"] else None,
-                speed_kmh=float(d["speed_kmh"]), max_contact_force_N=float(d["max_contact_force_N"]),
+                speed_kmh=float(d["speed_kmh"]),
+                max_contact_force_N=float(d["max_contact_force_N"]),
                 static_wheel_load_N=float(d["static_wheel_load_N"]), daf=daf,
                 min_contact_force_N=float(d["min_contact_force_N"]), diverged=math.isnan(daf)))
     return rows

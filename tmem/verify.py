@@ -51,8 +51,8 @@ PAPER_CASE4_PEAK_N = 122.9e3  # section 4.2: the peak of cases 3-6 at 320 km/h, 
 @dataclass(frozen=True)
 class Check:
     """One verified statement: ``measured`` [unit] must lie in ``[lo, hi]``; ``expected`` is
-    the target value (the exact solution, the paper's number) and ``tolerance`` says in words
-    how far from it is accepted."""
+    the target value (the exact solution, the paper's number; NaN where the statement is an
+    inequality) and ``tolerance`` says in words how far from it is accepted."""
 
     rung: int
     name: str
@@ -220,17 +220,17 @@ def paper_checks(forces: dict[float, dict[int, float]] | None = None) -> list[Ch
         fv = forces[v]
         lowest_other = min(x for k, x in fv.items() if k != 2)
         out.append(Check(4, f"{v:g} km/h: case 2 vs the lowest other case (paper: < 0)",
-                         100.0 * (fv[2] / lowest_other - 1.0), -1.0, -math.inf, 0.0, "%",
+                         100.0 * (fv[2] / lowest_other - 1.0), math.nan, -math.inf, 0.0, "%",
                          "below 0"))
     top = {v: max(forces[v], key=forces[v].get) for v in forces}
     for v in sorted(top):
         out.append(Check(4, f"{v:g} km/h: case with the largest force (paper: 3-5)",
-                         float(top[v]), 4.0, 3.0, 5.0, "case", "3 to 5"))
+                         float(top[v]), math.nan, 3.0, 5.0, "case", "3 to 5"))
     speeds = sorted(top)
     out.append(Check(4, f"highest case at {speeds[-1]:g} minus at {speeds[0]:g} km/h "
                         "(paper: wider spacing at higher speed)",
                      float(top[speeds[-1]] - top[speeds[0]]),
-                     1.0, 1.0, math.inf, "cases", ">= 1"))
+                     math.nan, 1.0, math.inf, "cases", ">= 1"))
     return out
 
 
@@ -322,9 +322,9 @@ def format_table(checks: list[Check]) -> str:
     head = ("rung", "check", "measured", "expected", "tolerance", "pass")
     rows = []
     for c in checks:
-        unit = "" if c.unit == "-" else f" {c.unit}"
-        rows.append((str(c.rung), c.name, _num(c.measured, c.unit) + unit,
-                     _num(c.expected, c.unit) + unit, c.tolerance,
+        unit = "" if c.unit in ("-", "case", "cases") else f" {c.unit}"
+        expected = "-" if math.isnan(c.expected) else _num(c.expected, c.unit) + unit
+        rows.append((str(c.rung), c.name, _num(c.measured, c.unit) + unit, expected, c.tolerance,
                      "PASS" if c.passed else "FAIL"))
     widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
     line = "  ".join("{:<%d}" % w for w in widths)

@@ -10,9 +10,12 @@ Prints, measured in this one run:
   and including the per-batch setup (factorisation, packing);
 - the reference path's steps per second (NumPy/SciPy, all-implicit Newmark + Newton);
 - their ratio per B, the cost per instance-step relative to B = 256, memory per instance;
-- compile time of the kernel, cold (empty offline cache) and warm, in fresh processes.
+- compile time of the kernel, cold (empty offline cache) and warm, in fresh processes;
+- with ``--montecarlo N``: wall time and samples/s of ``tmem montecarlo`` on the default
+  scenario, compile included (empty cache) and excluded (warm cache).
 
-    python tools/bench.py [--batches 1,64,256,1024,4096] [--steps 2000] [--json]
+    python tools/bench.py [--batches 1,64,256,1024,4096] [--steps 2000] [--montecarlo 1000]
+                          [--json]
 """
 
 from __future__ import annotations
@@ -96,12 +99,36 @@ def compile_times() -> dict:
     return out
 
 
+def time_montecarlo(samples: int) -> dict:
+    """Wall time of ``tmem montecarlo`` on the bundled default scenario in fresh processes:
+    first with an empty kernel cache (compile included), then with the cache it left (compile
+    excluded, up to the ~2 s of loading cached kernels)."""
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ, TMEM_TAICHI_CACHE=str(Path(tmp) / "cache"),
+                   ENABLE_TAICHI_HEADER_PRINT="False")
+        for label in ("cold", "warm"):
+            cmd = [sys.executable, "-m", "tmem.cli", "montecarlo", "--samples", str(samples),
+                   "--out", str(Path(tmp) / label), "--json"]
+            t = time.perf_counter()
+            r = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
+            wall = time.perf_counter() - t
+            if r.returncode != 0:
+                raise RuntimeError(r.stderr[-2000:])
+            summary = json.loads(r.stdout)
+            out[label] = dict(wall_s=wall, samples_per_s=samples / wall,
+                              p95=summary["percentiles"]["P95"]["estimate"])
+    return dict(samples=samples, compile_included=out["cold"], compile_excluded=out["warm"])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batches", default="1,64,256,1024,4096")
     ap.add_argument("--steps", type=int, default=2000, help="steps per instance")
     ap.add_argument("--ref-steps", type=int, default=300, help="steps of the reference path")
     ap.add_argument("--no-compile", action="store_true", help="skip the compile-time probe")
+    ap.add_argument("--montecarlo", type=int, default=0, metavar="N",
+                    help="also time `tmem montecarlo` on the default scenario with N samples")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     batches = [int(b) for b in args.batches.split(",")]
@@ -113,6 +140,8 @@ def main() -> None:
         r["ratio"] = r["steps_per_s"] / ref["steps_per_s"]
         r["cost_vs_B256"] = base["steps_per_s"] / r["steps_per_s"]
     comp = {} if args.no_compile else compile_times()
+    if args.montecarlo:
+        comp["montecarlo"] = time_montecarlo(args.montecarlo)
     sc = bench_scenario(args.steps)
     report = dict(
         case=dict(scenario=str(CASE.relative_to(ROOT)), speed_kmh=320.0, dt_s=sc.numerics.dt,
@@ -129,8 +158,15 @@ def main() -> None:
     for r in rows:
         print(f"{r['B']:>6} {r['steps_per_s']:>13.0f} {r['steps_per_s_with_setup']:>10.0f} "
               f"{r['ratio']:>8.0f} {r['cost_vs_B256']:>9.2f} {r['bytes_per_instance'] / 1e3:>8.1f}")
-    if comp:
+    if "compile_cold_s" in comp:
         print(f"compile: cold {comp['compile_cold_s']:.1f} s, warm {comp['compile_warm_s']:.1f} s")
+    if "montecarlo" in comp:
+        mc = comp["montecarlo"]
+        for label in ("compile_included", "compile_excluded"):
+            m = mc[label]
+            print(f"tmem montecarlo, default scenario, {mc['samples']} samples, "
+                  f"{label.replace('_', ' ')}: {m['wall_s']:.1f} s, "
+                  f"{m['samples_per_s']:.1f} samples/s")
 
 
 if __name__ == "__main__":
