@@ -17,8 +17,11 @@ the end, and also after an interrupt (covering the batches done so far).
 
 from __future__ import annotations
 
+import functools
 import io
 import json
+import os
+import uuid
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -26,6 +29,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from . import __version__
 from .ensemble import (MonteCarloSpec, atomic_write_bytes, batch_ids, load_montecarlo,
                        n_batches, run_metadata, run_samples)
 
@@ -34,6 +38,14 @@ class CampaignError(Exception):
     """The output directory cannot be used for this run (exit code 2)."""
 
 
+class ExecutorError(Exception):
+    """The requested executor cannot be used: Dask missing, scheduler unreachable (exit
+    code 2; nothing has been written)."""
+
+
+# An executor runs ``fn(ids, progress) -> rows`` for every (k, ids) of ``batches`` and calls
+# ``on_done(k, rows)`` in this process as each batch finishes, in any order; ``progress(k,
+# fraction)`` reports progress inside a batch where the executor can.
 class InProcessExecutor:
     """The default executor: runs each batch in this process (Taichi uses every core)."""
 
@@ -41,6 +53,130 @@ class InProcessExecutor:
         for k, ids in batches:
             rows = fn(ids, (lambda f, k=k: progress(k, f)) if progress else None)
             on_done(k, rows)
+
+
+def _remote_batch(fn, version: str, ids) -> list[dict]:
+    """One batch on a Dask worker. Taichi initialises on the worker's first batch (once per
+    worker process, with TMEM_THREADS threads). A worker with another tmem version could
+    give other numbers for the same seed, so it refuses."""
+    if __version__ != version:
+        raise RuntimeError(f"this Dask worker runs tmem {__version__}, the client tmem {version}: "
+                           "install the same tmem on every worker")
+    return fn(ids, None)
+
+
+def _restore_environ(saved: dict) -> None:
+    for k, v in saved.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+
+
+class DaskExecutor:
+    """Runs each batch as one task on a Dask distributed cluster (client.submit) and hands
+    the batches back as they finish (distributed.as_completed), so each batch file is written
+    as soon as its task is done. A worker lost mid-run costs only the batches it was running
+    or had not yet handed back: the scheduler runs them again on another worker (or on the
+    one its nanny restarts), and since a sample depends only on the seed and its id, the
+    rerun gives the same rows. Task keys are ``tmem-batch-<k>-<tag>`` (k the batch index).
+
+    Progress is per batch (a worker does not report inside a batch). ``start`` connects to
+    a running scheduler or starts a LocalCluster; close the executor (or use it as a context
+    manager) to disconnect and stop the cluster it started.
+    """
+
+    def __init__(self, client, cluster=None):
+        self.client, self.cluster = client, cluster
+        self._saved_environ: dict = {}
+
+    @classmethod
+    def start(cls, scheduler: str | None = None, local_workers: int | None = None) -> DaskExecutor:
+        """Connect to the scheduler at ``scheduler`` (e.g. ``tcp://10.0.0.5:8786``), or
+        start a LocalCluster of ``local_workers`` worker processes of one thread each (with
+        TMEM_THREADS = cores // workers unless TMEM_THREADS is set). Raises ExecutorError."""
+        flag = "--scheduler" if scheduler is not None else "--local-workers"
+        try:
+            import dask
+        except ImportError:
+            raise ExecutorError(f"{flag} needs Dask distributed, which is not installed: "
+                                "pip install 'tmem[dask]'") from None
+        # Workers must be spawned, never forked: a fork of a process that has initialised
+        # Taichi hangs in its first kernel. The nanny reads this each time it (re)starts a
+        # worker, so it is set for the whole process, not just around the cluster's start.
+        dask.config.set({"distributed.worker.multiprocessing-method": "spawn"})
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise ExecutorError(f"{flag} needs Dask distributed, which is not installed: "
+                                "pip install 'tmem[dask]'") from None
+        if scheduler is not None:
+            try:
+                return cls(Client(scheduler))
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise ExecutorError(f"--scheduler: cannot connect to {scheduler}: {exc}") from None
+        if local_workers is None or local_workers < 1:
+            raise ExecutorError(f"--local-workers: expected a number of workers >= 1, "
+                                f"got {local_workers}")
+        threads = os.environ.get("TMEM_THREADS") or str(max(1, (os.cpu_count() or 1)
+                                                          // local_workers))
+        # A nanny sets its pre-spawn variables (OMP/MKL/OPENBLAS_NUM_THREADS=1, PYTHONHASHSEED)
+        # in *this* process's environment before it spawns a worker; they are put back after
+        # the start and at close, so that processes this one starts later do not inherit them.
+        keys = set(dask.config.get("distributed.nanny.pre-spawn-environ", {})) | {"PYTHONHASHSEED"}
+        saved = {k: os.environ.get(k) for k in keys}
+        # the HTTP server (dashboard, if bokeh is installed) on a free local port: several
+        # runs may share a machine
+        try:
+            cluster = LocalCluster(n_workers=local_workers, threads_per_worker=1,
+                                   processes=True, dashboard_address="127.0.0.1:0",
+                                   env={"TMEM_THREADS": threads})
+        finally:
+            _restore_environ(saved)
+        try:
+            ex = cls(Client(cluster), cluster)
+        except BaseException:
+            cluster.close()
+            raise
+        ex._saved_environ = saved
+        return ex
+
+    def describe(self) -> str:
+        """One line for the terminal: where the tasks go."""
+        workers = self.client.scheduler_info()["workers"].values()
+        threads = sorted({w.get("nthreads", 0) for w in workers})
+        what = "LocalCluster" if self.cluster is not None else "scheduler"
+        return (f"dask: {what} {self.client.scheduler.address}, {len(workers)} worker(s)"
+                + (f" of {'/'.join(map(str, threads))} thread(s)" if threads else
+                   " (tasks wait until workers join)"))
+
+    def map_batches(self, fn, batches: Sequence[range], on_done, progress=None):
+        from distributed import as_completed
+
+        tag = uuid.uuid4().hex[:8]
+        futures = {self.client.submit(_remote_batch, fn, __version__, ids,
+                                      key=f"tmem-batch-{k:05d}-{tag}"): k
+                   for k, ids in batches}
+        try:
+            for fut in as_completed(list(futures)):
+                rows = fut.result()
+                on_done(futures.pop(fut), rows)
+                fut.release()
+        finally:  # an error or an interrupt: drop the batches not yet done
+            if futures:
+                self.client.cancel(list(futures))
+
+    def close(self) -> None:
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+            _restore_environ(self._saved_environ)  # a restarted worker's nanny set them again
+
+    def __enter__(self) -> DaskExecutor:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 _TYPES = {
@@ -111,7 +247,8 @@ def run(base: dict, spec: MonteCarloSpec, resolved: dict, meta: dict, out: Path,
     if progress:
         progress(finished[0], spec.samples)
     ex = executor or InProcessExecutor()
-    ex.map_batches(lambda ids, cb: run_samples(base, spec, ids, cb), todo, on_done, part)
+    # a partial, not a lambda: it travels to Dask workers by reference to run_samples
+    ex.map_batches(functools.partial(run_samples, base, spec), todo, on_done, part)
 
 
 def finalize(out: Path, spec: MonteCarloSpec, meta: dict) -> dict:

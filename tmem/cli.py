@@ -191,15 +191,26 @@ def montecarlo(
         "(largest DAF) to re-run and record.")] = 3,
     rerun_every: RerunEvery = None,
     spawn: Spawn = False,
+    scheduler: Annotated[Optional[str], typer.Option(
+        "--scheduler", help="Run the batches on the Dask distributed scheduler at this "
+        "address (e.g. tcp://10.0.0.5:8786); needs tmem[dask]. See docs/cluster.md.")] = None,
+    local_workers: Annotated[Optional[int], typer.Option(
+        "--local-workers", min=1, help="Run the batches on a local Dask cluster of N worker "
+        "processes (one thread each; TMEM_THREADS = cores / N unless set); needs tmem[dask].")] = None,
 ) -> None:
     """DAF statistics over random void patterns and speeds (the main job).
 
     Writes samples.parquet (one row per sample), summary.json and PNG plots into --out;
     prints a readable summary. Interrupt with Ctrl-C and complete later with --resume.
     With --rerun, the most severe samples are re-run with recording on and written, with
-    the DAF distribution of all samples, to a Rerun recording.
+    the DAF distribution of all samples, to a Rerun recording. With --scheduler or
+    --local-workers the batches run as Dask tasks, with the same samples and resume.
     """
     from .campaign import CampaignError, finalize, prepare, run as run_campaign
+
+    if scheduler is not None and local_workers is not None:
+        typer.echo("error: --scheduler and --local-workers exclude each other", err=True)
+        raise typer.Exit(code=2)
 
     path = scenario or _bundled("montecarlo_default.toml")
     overrides = list(set_ or ())
@@ -221,11 +232,25 @@ def montecarlo(
             bar = contextlib.nullcontext()
         else:
             bar, progress = _progress_bar(spec.samples)
+        executor = None
+        if scheduler is not None or local_workers is not None:
+            from .campaign import DaskExecutor, ExecutorError
+
+            try:  # before anything is written: a failure here leaves --out as it was
+                executor = DaskExecutor.start(scheduler, local_workers)
+            except ExecutorError as exc:
+                typer.echo(f"error: {exc}", err=True)
+                raise typer.Exit(code=2) from None
+            typer.echo(executor.describe(), err=True)
         with bar:
             try:
-                run_campaign(base, spec, resolved, meta, out, progress=progress)
+                run_campaign(base, spec, resolved, meta, out, progress=progress,
+                             executor=executor)
             except KeyboardInterrupt:
                 interrupted = True
+            finally:
+                if executor is not None:
+                    executor.close()
         summary = finalize(out, spec, meta)
         if rerun_file is not None and not interrupted and summary.get("n"):
             from .recording import record_worst_samples
@@ -291,7 +316,8 @@ def sweep(
         "--figure-speed-kmh", help="Speed [km/h] of the contact-force figure (a grid speed; "
                                    "default: the one nearest 320).")] = None,
     set_: Annotated[Optional[list[str]], typer.Option(
-        "--set", help="Override a base-scenario key, dotted.key=value (value read as TOML).")] = None,
+        "--set", help="Override a base-scenario key, dotted.key=value (value read as "
+                      "TOML).")] = None,
 ) -> None:
     """Pattern x speed grid of the paper's section 4.2 cases, run as one batched ensemble.
 
@@ -324,7 +350,8 @@ def sweep(
 def _steps_progress_bar():
     """A rich progress bar on stderr over instance-steps (what ``run_batch`` reports)."""
     from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import (BarColumn, Progress, TextColumn, TimeElapsedColumn,
+                               TimeRemainingColumn)
 
     prog = Progress(TextColumn("instance-steps"), BarColumn(),
                     TextColumn("{task.percentage:>3.0f} %"), TimeElapsedColumn(),
@@ -357,7 +384,8 @@ def _print_sweep_table(rows) -> None:
 
 @app.command()
 def verify(
-    json_out: Annotated[bool, typer.Option("--json", help="Print the checks as JSON only.")] = False,
+    json_out: Annotated[bool, typer.Option(
+        "--json", help="Print the checks as JSON only.")] = False,
     rung: Annotated[Optional[list[int]], typer.Option(
         "--rung", help="Run only this rung (1-5), repeatable. Default: all.")] = None,
 ) -> None:

@@ -62,7 +62,9 @@ def run_batch(scenarios: Sequence[Scenario], progress: Callable[[int, int], None
     for idx in groups.values():
         bs = batch_size or len(idx)
         for c in range(0, len(idx), bs):
-            part = idx[c : c + bs]
+            # lane-mates advance together until the longest is done: put instances of similar
+            # length side by side (results do not depend on lanes or order)
+            part = sorted(idx[c : c + bs], key=lambda k: insts[k].n_total)
             res = _run_group([insts[k] for k in part], progress, chunk_steps, done, total,
                              record)
             for k, r in zip(part, res):

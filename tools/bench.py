@@ -132,6 +132,10 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     batches = [int(b) for b in args.batches.split(",")]
+    # Taichi's logger writes to file descriptor 1: keep stdout for the report
+    sys.stdout.flush()
+    stdout_fd = os.dup(1)
+    os.dup2(2, 1)
 
     ref = time_reference(args.ref_steps)
     rows = [time_taichi(B, args.steps) for B in batches]
@@ -143,6 +147,8 @@ def main() -> None:
     if args.montecarlo:
         comp["montecarlo"] = time_montecarlo(args.montecarlo)
     sc = bench_scenario(args.steps)
+    sys.stdout.flush()
+    os.dup2(stdout_fd, 1)
     report = dict(
         case=dict(scenario=str(CASE.relative_to(ROOT)), speed_kmh=320.0, dt_s=sc.numerics.dt,
                   element_length_m=sc.numerics.element_length, steps=args.steps,
