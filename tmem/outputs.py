@@ -37,14 +37,14 @@ TIMESERIES_FILE = "timeseries.parquet"
 SUMMARY_FILE = "summary.json"
 
 
-def _jsonable(value: Any) -> Any:
+def json_ready(value: Any) -> Any:
     """Plain JSON types; NaN and infinities become None (JSON null)."""
     if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): json_ready(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
+        return [json_ready(v) for v in value]
     if isinstance(value, np.ndarray):
-        return [_jsonable(v) for v in value.tolist()]
+        return [json_ready(v) for v in value.tolist()]
     if isinstance(value, (bool, np.bool_)):
         return bool(value)
     if isinstance(value, (int, np.integer)):
@@ -52,6 +52,8 @@ def _jsonable(value: Any) -> Any:
     if isinstance(value, (float, np.floating)):
         value = float(value)
         return value if math.isfinite(value) else None
+    if isinstance(value, np.str_):
+        return str(value)
     return value
 
 
@@ -85,7 +87,7 @@ def summarize(result: RunResult, resolved: dict) -> dict:
             "wall_time_s": float(result.wall_time_s),
         },
     }
-    return _jsonable(summary)
+    return json_ready(summary)
 
 
 def timeseries_table(result: RunResult, resolved: dict) -> pa.Table:
@@ -108,7 +110,7 @@ def timeseries_table(result: RunResult, resolved: dict) -> pa.Table:
         columns[f"void_sleeper_displacement_m_s{void.sleeper}"] = voids[:, k]
     metadata = {
         "tmem_version": __version__,
-        "tmem_scenario": json.dumps(_jsonable(resolved)),
+        "tmem_scenario": json.dumps(json_ready(resolved)),
     }
     return pa.table(columns).replace_schema_metadata(metadata)
 

@@ -43,6 +43,8 @@ from typing import Any, Sequence
 import numpy as np
 from scipy import stats as sps
 
+from .outputs import json_ready
+
 __all__ = [
     "wilson_interval",
     "quantile_ci",
@@ -326,26 +328,6 @@ def _percentiles(x: np.ndarray, levels: dict[str, float], confidence: float) -> 
     return out
 
 
-def _json_ready(value: Any) -> Any:
-    """Plain JSON types; NaN and infinities become None (JSON null)."""
-    if isinstance(value, dict):
-        return {str(k): _json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_ready(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return [_json_ready(v) for v in value.tolist()]
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        value = float(value)
-        return value if math.isfinite(value) else None
-    if isinstance(value, np.str_):
-        return str(value)
-    return value
-
-
 def summarize(
     daf,
     speed_kmh,
@@ -448,7 +430,7 @@ def summarize(
         "by_speed_band": by_band,
         "worst": worst,
     }
-    return _json_ready(summary)
+    return json_ready(summary)
 
 
 def running_quantile(x, q: float = 0.95, confidence: float = 0.95,
