@@ -391,11 +391,10 @@ def run_samples(base: dict, spec: MonteCarloSpec, ids, progress=None) -> list[di
 
     draws = [draw_sample(spec, int(i)) for i in ids]
     scs = [sample_scenario(base, s) for s in draws]
-    cb = None
-    if progress is not None:
-        def cb(done, total):
-            progress(done / max(total, 1))
-    results = run_batch(scs, progress=cb, record=False)
+    def cb(done, total):
+        progress(done / max(total, 1))
+
+    results = run_batch(scs, progress=cb if progress is not None else None, record=False)
     return [_row(s, r) for s, r in zip(draws, results)]
 
 

@@ -17,8 +17,7 @@ import scipy.sparse.linalg as spla
 
 from . import rail as rl
 from .model import GRAVITY, Scenario
-from .track import (element_position, far_field, n_slots, sleepers_in_segment, slot_of,
-                    support_force)
+from .track import element_position, far_field, n_slots, sleepers_in_segment, slot_of
 from .vehicle import VehicleSystem, vehicle_system
 
 
@@ -164,7 +163,7 @@ def _static_start(inst: Instance) -> _StaticState:
 
 
 def _solve_static(inst: Instance, lo: int, hi: int) -> _StaticState:
-    sc, mesh, bands, tr = inst.scenario, inst.mesh, inst.bands, inst.scenario.track
+    mesh, bands, tr = inst.mesh, inst.bands, inst.scenario.track
     n = mesh.n_dof
     yr_far, ys_far, yb_far = inst.y_far
     sw = 1.0 if tr.self_weight else 0.0

@@ -21,7 +21,7 @@ from . import rail as rl
 from .instance import Instance, build_instance, newmark_constants, rail_damping_stiffness
 from .model import GRAVITY, Scenario
 from .results import RunResult
-from .track import SLOT_OFFSET, element_position, sleepers_in_segment
+from .track import SLOT_OFFSET, sleepers_in_segment
 
 
 def _band_to_sparse(band: np.ndarray) -> sp.csr_matrix:
@@ -97,7 +97,7 @@ class _Reference:
         x[iS:iS + ns], x[iB:iB + ns], a[iS:iS + ns] = inst.ys0, inst.yb0, inst.as0
         x[iV:] = inst.x0
         yr_far, ys_far, yb_far = inst.y_far
-        lo_prev, hi_prev = inst.sleeper_lo, inst.sleeper_hi
+        hi_prev = inst.sleeper_hi
         nv = len(inst.scenario.voids)
         n_total = inst.n_total if max_steps is None else min(inst.n_total, max_steps)
         every = inst.scenario.numerics.record_every

@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from .model import GRAVITY, Track
 
 SLOT_OFFSET = 1 << 20  # keeps sleeper indices positive before taking ``mod n_slots``

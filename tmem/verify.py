@@ -118,7 +118,7 @@ def static_checks() -> list[Check]:
     from .instance import build_instance
     from .track import slot_of
 
-    load, spacing = 1.0e5, 0.6
+    load = 1.0e5
 
     def scenario(x0, h):
         # the load at rest: front-wheel x at t = 0 is start - run_in = x0
