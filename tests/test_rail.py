@@ -74,3 +74,69 @@ def test_band_lu_solves_the_newmark_matrix():
     sol = rl.band_solve(rl.band_lu(A), x)
     np.testing.assert_allclose(sol, np.linalg.solve(rl.band_to_dense(A), x), rtol=1e-9,
                                atol=1e-9 * np.abs(sol).max())
+
+
+@pytest.mark.parametrize("h", [0.05, 0.25, 0.6])
+def test_in_element_compliance_slope_is_the_derivative_of_the_compliance(h):
+    """The analytic dg/dr equals central differences of g(xi); at the nodes it tends to
+    +-1 / kappa_GA plus the bending part (the shear kink of a point force next to a clamp)."""
+    xi = np.linspace(0.05, 0.95, 19)
+    d = 1e-6
+    g = lambda x: rl.in_element_compliance(x, h, RAIL.EI, RAIL.kappa_GA)  # noqa: E731
+    fd = (g(xi + d) - g(xi - d)) / (2 * d * h)
+    slope = rl.in_element_compliance_slope(xi, h, RAIL.EI, RAIL.kappa_GA)
+    assert np.allclose(slope, fd, rtol=1e-6, atol=1e-8 / RAIL.kappa_GA)
+    assert rl.in_element_compliance_slope(0.0, h, RAIL.EI, RAIL.kappa_GA) == pytest.approx(
+        1.0 / RAIL.kappa_GA, rel=1e-9)
+    assert rl.in_element_compliance_slope(1.0, h, RAIL.EI, RAIL.kappa_GA) == pytest.approx(
+        -1.0 / RAIL.kappa_GA, rel=1e-9)
+
+
+@pytest.mark.parametrize("h", [0.1, 0.25])
+def test_pad_point_rate_is_continuous_as_a_pad_crosses_a_node(h):
+    """A pad fixed to the track slides through the moving mesh; the rail point it meets is
+    w = N(r) u + g(r) F (F: the point force there, g the in-element compliance). Along the
+    pad's path the point moves at dw/dr = N du/dr + dN/dr u + dg/dr F, which is what the pad
+    damper must see. Quasi-statically (u(r) the static rail under the force at r) w(r) is
+    the exact deflection under a point force (the elements are exact in statics), smooth
+    where the force crosses a node: the
+    one-sided slopes of w agree and equal that formula on either side; the element part
+    N u alone has a kink there (its slopes differ by the order of F / kappa_GA), which the
+    dg/dr F term removes."""
+    mesh = rl.make_mesh(h, np.zeros(1), 6, 6)
+    b = rl.rail_bands(RAIL, mesh)
+    K = rl.band_to_dense(b.stiffness(0.0))  # bare rail clamped at both ends: exact statics
+    free = [i for i in range(mesh.n_dof) if i not in mesh.fixed_dofs]
+    Kinv = np.linalg.inv(K[np.ix_(free, free)])
+    F = 5e4
+    node = mesh.n_dof // 4  # a node between the rear end and the wheel
+    args = (h, RAIL.EI, RAIL.kappa_GA)
+
+    def state(e, xi):
+        """u under the force at (element e, xi); N u and w there; formula for dw/dr."""
+        ny, dny = rl.deflection_shape(xi, h, b.phi)
+        dofs = slice(2 * e, 2 * e + 4)
+        f = np.zeros(mesh.n_dof)
+        f[dofs] = ny * F
+        u = np.zeros(mesh.n_dof)
+        u[free] = Kinv @ f[free]
+        du = np.zeros(mesh.n_dof)  # d u / dr
+        fr = np.zeros(mesh.n_dof)
+        fr[dofs] = dny * F
+        du[free] = Kinv @ fr[free]
+        nu = ny @ u[dofs]
+        rate = ny @ du[dofs] + dny @ u[dofs] + rl.in_element_compliance_slope(xi, *args) * F
+        return nu, nu + rl.in_element_compliance(xi, *args) * F, rate
+
+    d = 1e-6
+    nu0, w0, rate_behind = state(node - 1, 1.0)
+    _, _, rate_ahead = state(node, 0.0)
+    nu_b, w_b, _ = state(node - 1, 1.0 - d)
+    nu_a, w_a, _ = state(node, d)
+    slope_w_behind, slope_w_ahead = (w0 - w_b) / (d * h), (w_a - w0) / (d * h)
+    kink = (nu_a - nu0) / (d * h) - (nu0 - nu_b) / (d * h)
+    scale = F / RAIL.kappa_GA
+    assert 0.3 < abs(kink) / scale < 3.0
+    assert abs(slope_w_ahead - slope_w_behind) < 1e-4 * scale
+    assert abs(rate_ahead - rate_behind) < 1e-9 * scale
+    assert abs(rate_ahead - slope_w_ahead) < 1e-4 * scale

@@ -33,7 +33,12 @@ def _pair(overrides):
 
 @pytest.fixture(scope="module")
 def case1_pair():
-    return _pair([])
+    # dt 2e-5 s: when a sleeper passes under a wheel, the pad damper's force steps (the rail
+    # slope kinks under the wheel's point force, Timoshenko shear) and the contact force
+    # falls by ~7 kN within 0.03 m; the two integrators place that step up to a step apart,
+    # an O(dt) local difference: 881 N at 4e-5 s, 447 N at 2e-5 s (RMS over the passage
+    # 21 N and 12 N)
+    return _pair(["numerics.dt_s=2e-5"])
 
 
 def test_peak_contact_force_matches_reference_at_320kmh(case1_pair):

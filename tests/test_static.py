@@ -130,7 +130,7 @@ def _tmem_static(track: str, x0: float, h: float) -> dict:
     r = idx * SPACING - inst.s_init
     y_pad = []
     for ri, sl in zip(r, slots):
-        d, ny, _, soft = pad_shape(inst, float(ri))
+        d, ny, _, soft, _ = pad_shape(inst, float(ri))
         # the rail at the pad: the interpolated deflection less the in-element part g P,
         # with P = soft k1 (N u - y_s) and g = (1 / soft - 1) / k1
         yi = ny @ inst.u0[d : d + 4]

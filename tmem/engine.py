@@ -41,6 +41,7 @@ HB = 3  # half bandwidth of the rail matrices
 NB = 2 * HB + 1
 CONTACT_PRESCRIBED, CONTACT_HERTZ, CONTACT_LINEAR = 0, 1, 2
 SLOT_OFFSET = 1 << 20
+NODE_SNAP = 1e-7  # = tmem.track.NODE_SNAP
 
 PARAMS = ("dt V h phi r_rear r_front Ls k1 c1 k2 c2 k3 c3 kbs cbs ms_inv mb_inv gs gb sw cf "
           "yr_far ys_far yb_far a0 a1 a2 a3 a4 a5 a6 a7 G kH amp lam s_init EI kGA").split()
@@ -188,17 +189,26 @@ class BatchEngine:
 
     @ti.func
     def local_compliance(self, xi, h, EI, kGA):
-        """In-element compliance g(xi) of a point force (tmem.rail.in_element_compliance)."""
+        """In-element compliance g(xi) of a point force (tmem.rail.in_element_compliance) and
+        its derivative dg/dr along the element (r = xi h)."""
         la = ti.max(xi * h, 1e-12 * h)
         lb = ti.max((1.0 - xi) * h, 1e-12 * h)
-        pa = 12.0 * EI / (kGA * la * la)
-        pb = 12.0 * EI / (kGA * lb * lb)
-        ka = EI / (la * la * la * (1.0 + pa))
-        kb = EI / (lb * lb * lb * (1.0 + pb))
+        c = 12.0 * EI / kGA
+        da = la * la * la + c * la
+        db = lb * lb * lb + c * lb
+        ka = EI / da
+        kb = EI / db
+        dka = -EI * (3.0 * la * la + c) / (da * da)  # d ka / d la
+        dkb = -EI * (3.0 * lb * lb + c) / (db * db)
         k11 = 12.0 * (ka + kb)
         k12 = -6.0 * la * ka + 6.0 * lb * kb
-        k22 = (4.0 + pa) * la * la * ka + (4.0 + pb) * lb * lb * kb
-        return k22 / (k11 * k22 - k12 * k12)
+        k22 = (4.0 * la * la + c) * ka + (4.0 * lb * lb + c) * kb
+        d11 = 12.0 * (dka - dkb)  # d/dr with d la/dr = 1, d lb/dr = -1
+        d12 = -6.0 * (ka + la * dka) - 6.0 * (kb + lb * dkb)
+        d22 = 8.0 * la * ka + (4.0 * la * la + c) * dka - 8.0 * lb * kb - (4.0 * lb * lb + c) * dkb
+        det = k11 * k22 - k12 * k12
+        ddet = d11 * k22 + k11 * d22 - 2.0 * k12 * d12
+        return k22 / det, (d22 * det - k22 * ddet) / (det * det)
 
     @ti.func
     def support(self, d, dd, k2, c2, phi, gap, tl):
@@ -301,6 +311,9 @@ class BatchEngine:
             self.ys[b, sl] = ys
             self.yb[b, sl] = self.yb[b, sl] + dt * self.vb[b, sl] + half * self.ab[b, sl]
             z = (i * Ls - s1 - r_rear) / h
+            # on a node up to round-off: always the element ahead (tmem.track.NODE_SNAP)
+            if ti.abs(z - ti.round(z)) < NODE_SNAP:
+                z = ti.round(z)
             e = ti.min(ti.max(ti.cast(ti.floor(z), ti.i32), 0), n_el - 1)
             N, dN = self.shape_y(z - e, h, phi_r)
             p0 = 2 * e + HB
@@ -315,10 +328,11 @@ class BatchEngine:
                 yr += N[k] * up
                 sr += dN[k] * up
                 vr += N[k] * (vk + dt * ak)
-            # Eq. 1a/1c: the pad damper sees dy/dt at fixed x = y_t - V y_r; the pad acts in
-            # series with the rail's in-element compliance g (exact static deflection)
-            gl = self.local_compliance(z - e, h, EI, kGA)
-            P = (k1 * (yr - ys) + c1 * (vr - V * sr - vsp)) / (1.0 + k1 * gl)
+            # Eq. 1a/1c at the rail point w = N u - g P (the pad in series with the rail's
+            # in-element compliance g: exact statics); the pad stays at fixed x, so the damper
+            # sees dw/dt = N u_t - V N_r u + V g_r P (tmem.rail.in_element_compliance_slope)
+            gl, dgl = self.local_compliance(z - e, h, EI, kGA)
+            P = (k1 * (yr - ys) + c1 * (vr - V * sr - vsp)) / (1.0 + k1 * gl - c1 * V * dgl)
             self.P[b, sl] = P
             for k in ti.static(range(4)):
                 self.R[g, p0 + k][l] -= N[k] * P

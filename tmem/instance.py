@@ -79,14 +79,15 @@ class Instance:
         return force / c.k_H
 
 
-def pad_shape(inst: Instance, r: float) -> tuple[int, np.ndarray, np.ndarray, float]:
-    """First DOF of the element holding point r, Ny and dNy/dr there (shape (4,)), and the
-    factor 1 / (1 + k1 g) by which the rail's in-element compliance g softens the pad."""
+def pad_shape(inst: Instance, r: float) -> tuple[int, np.ndarray, np.ndarray, float, float]:
+    """First DOF of the element holding point r, Ny and dNy/dr there (shape (4,)), the
+    factor 1 / (1 + k1 g) by which the rail's in-element compliance g softens the pad at
+    rest, and dg/dr there."""
     e, xi = element_position(r, inst.mesh.r_rear, inst.mesh.h, inst.mesh.n_elem)
     ny, dny = rl.deflection_shape(xi, inst.mesh.h, inst.bands.phi)
-    rail = inst.track.rail
-    g = float(rl.in_element_compliance(xi, inst.mesh.h, rail.EI, rail.kappa_GA))
-    return 2 * e, ny, dny, 1.0 / (1.0 + inst.track.k1 * g)
+    args = (xi, inst.mesh.h, inst.track.rail.EI, inst.track.rail.kappa_GA)
+    g = float(rl.in_element_compliance(*args))
+    return 2 * e, ny, dny, 1.0 / (1.0 + inst.track.k1 * g), float(rl.in_element_compliance_slope(*args))
 
 
 def build_instance(sc: Scenario) -> Instance:
@@ -184,7 +185,7 @@ def _solve_static(inst: Instance, lo: int, hi: int) -> _StaticState:
         A = np.zeros((N, N))
         A[:n, :n] = K0
         rhs = f.copy()
-        for k, (d, ny, _, soft) in enumerate(pads):
+        for k, (d, ny, _, soft, _dg) in enumerate(pads):
             js, sl = n + k, slice(d, d + 4)
             k1 = tr.k1 * soft
             A[sl, sl] += k1 * np.outer(ny, ny)
@@ -229,13 +230,16 @@ def _solve_static(inst: Instance, lo: int, hi: int) -> _StaticState:
     u = sol[:n]
     ys_slots, yb_slots, as_v = np.zeros(inst.n_slots), np.zeros(inst.n_slots), np.zeros(inst.n_slots)
     rv = np.zeros(n)  # rail load per unit V in the static state: pad dampers, Winkler damper
-    for k, (d, ny, dny, soft) in enumerate(pads):
+    for k, (d, ny, dny, soft, dg) in enumerate(pads):
         s = slot_of(lo + k, inst.n_slots)
         ys_slots[s], yb_slots[s] = ys[k], yb[k]
         sr = dny @ u[d : d + 4]
-        # at rest the pad force gains -c1 V y_r (soft-scaled): down on the sleeper, up on the rail
-        rv[d : d + 4] += ny * tr.c1 * soft * sr
-        as_v[s] = -tr.c1 * soft * sr / tr.m_s
+        p0 = tr.k1 * soft * (ny @ u[d : d + 4] + yr_far - ys[k])  # static pad force
+        # in the static state at speed V the pad damper sees dw/dt = -V (dN/dr u - dg/dr P):
+        # the pad force gains V pv (first order in V), on the sleeper and back on the rail
+        pv = tr.c1 * soft * (dg * p0 - sr)
+        rv[d : d + 4] -= ny * pv
+        as_v[s] = pv / tr.m_s
     rv += cf * rl.band_matvec(bands.Wd, u)
     rv2 = rl.band_matvec(bands.Kc, u)
     Mlu = _mass_factor(bands, mesh)

@@ -104,6 +104,34 @@ def in_element_compliance(xi, h: float, EI: float, kappa_GA: float):
     return k22 / (k11 * k22 - k12 * k12)
 
 
+def in_element_compliance_slope(xi, h: float, EI: float, kappa_GA: float):
+    """dg/dr [1/N] of ``in_element_compliance`` along the element (r = xi h), analytic.
+
+    A pad that stays at a fixed place of the track moves through the moving mesh at dr/dt = -V,
+    so the rail point it meets, w = N(xi)^T u - g(xi) P, moves at
+    dw/dt = N^T du/dt - V (dN/dr)^T u + V (dg/dr) P. The pad damper must see this rate of the
+    same w its spring sees: dN/dr jumps at the nodes (the element shear strain is constant per
+    element) and V (dg/dr) P jumps by the opposite amount (dg/dr = +-1/(kappa G A) at the
+    nodes in the shear limit), so their sum is continuous as the pad crosses a node.
+    """
+    xi = np.asarray(xi, dtype=float)
+    a = np.maximum(xi * h, 1e-12 * h)
+    b = np.maximum((1.0 - xi) * h, 1e-12 * h)
+    c = 12.0 * EI / kappa_GA
+    da, db = a**3 + c * a, b**3 + c * b
+    ka, kb = EI / da, EI / db  # = EI / (a^3 (1 + phi_a)) as in in_element_compliance
+    dka, dkb = -EI * (3 * a * a + c) / da**2, -EI * (3 * b * b + c) / db**2
+    k11 = 12.0 * (ka + kb)
+    k12 = -6.0 * a * ka + 6.0 * b * kb
+    k22 = (4 * a * a + c) * ka + (4 * b * b + c) * kb
+    # d/dr with da/dr = 1, db/dr = -1
+    d11 = 12.0 * (dka - dkb)
+    d12 = -6.0 * (ka + a * dka) - 6.0 * (kb + b * dkb)
+    d22 = 8 * a * ka + (4 * a * a + c) * dka - 8 * b * kb - (4 * b * b + c) * dkb
+    det = k11 * k22 - k12 * k12
+    return (d22 * det - k22 * (d11 * k22 + k11 * d22 - 2 * k12 * d12)) / (det * det)
+
+
 def deflection_shape(xi: float, h: float, phi: float) -> tuple[np.ndarray, np.ndarray]:
     """Ny and dNy/dr at one point, each shape (4,): how a point force enters the element."""
     ny, dny, _, _ = shape_functions(np.array([xi]), h, phi)

@@ -21,7 +21,7 @@ from . import rail as rl
 from .instance import Instance, build_instance, newmark_constants, rail_damping_stiffness
 from .model import GRAVITY, Scenario
 from .results import RunResult
-from .track import SLOT_OFFSET, sleepers_in_segment
+from .track import SLOT_OFFSET, sleepers_in_segment, snap_to_nodes
 
 
 def _band_to_sparse(band: np.ndarray) -> sp.csr_matrix:
@@ -202,14 +202,16 @@ class _Reference:
             sl = (idx + SLOT_OFFSET * ns) % ns
             active[sl] = True
             js, jb = iS + sl, iB + sl
-            z = (idx * tr.sleeper_spacing - s1 - inst.mesh.r_rear) / inst.mesh.h
+            z = snap_to_nodes((idx * tr.sleeper_spacing - s1 - inst.mesh.r_rear) / inst.mesh.h)
             e = np.clip(np.floor(z).astype(int), 0, inst.mesh.n_elem - 1)
             ny, dny, _, _ = rl.shape_functions(z - e, inst.mesh.h, inst.bands.phi)
-            soft = 1.0 / (1.0 + tr.k1 * rl.in_element_compliance(z - e, inst.mesh.h, tr.rail.EI,
-                                                                  tr.rail.kappa_GA))
+            rail_args = (z - e, inst.mesh.h, tr.rail.EI, tr.rail.kappa_GA)
+            g, dg = rl.in_element_compliance(*rail_args), rl.in_element_compliance_slope(*rail_args)
+            soft = 1.0 / (1.0 + tr.k1 * g - tr.c1 * V * dg)
             d = 2 * e[:, None] + np.arange(4)
-            # pad (Eq. 1a/1c): P = k1 (y_r - y_s) + c1 (dy_r/dt|x - v_s), dy/dt|x = y_t - V y_r,
-            # in series with the rail's in-element compliance (factor soft = 1 / (1 + k1 g))
+            # pad (Eq. 1a/1c): P = k1 (w - y_s) + c1 (dw/dt - v_s) at the rail point
+            # w = N u - g P, in series with the rail's in-element compliance g; the pad stays
+            # at fixed x, so dw/dt = N du/dt - V dN/dr u + V dg/dr P (tmem.rail)
             P = soft * (tr.k1 * ((ny * x[d]).sum(1) + yr_far - x[js]) + tr.c1 * (
                 (ny * v[d]).sum(1) - V * (dny * x[d]).sum(1) - v[js]))
             np.add.at(res, d, ny * P[:, None])

@@ -18,9 +18,12 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from .model import GRAVITY, Track
 
 SLOT_OFFSET = 1 << 20  # keeps sleeper indices positive before taking ``mod n_slots``
+NODE_SNAP = 1e-7  # [element lengths] a point this close to a node is on it
 
 
 def support_force(d: float, dd: float, k2: float, c2: float, phi: float, gap: float,
@@ -72,8 +75,18 @@ def slot_of(i: int, slots: int) -> int:
     return (i + SLOT_OFFSET * slots) % slots
 
 
+def snap_to_nodes(z):
+    """z (position in element lengths from the rear end) rounded onto the node when within
+    NODE_SNAP of it. A sleeper lands on a node at many steps (s = s_init + n V dt); round-off
+    in s would put it in the element behind or ahead at random, and the pad's rate
+    dN/dr u - dg/dr P is not continuous at a node once the rail moves (only in statics), so
+    the choice must not depend on the last bit: on a node, always the element ahead."""
+    zr = np.round(z)
+    return np.where(np.abs(z - zr) < NODE_SNAP, zr, z)
+
+
 def element_position(r: float, r_rear: float, h: float, n_elem: int) -> tuple[int, float]:
     """Element index and local coordinate xi in [0, 1] of the point r."""
-    z = (r - r_rear) / h
+    z = float(snap_to_nodes((r - r_rear) / h))
     e = min(max(int(math.floor(z)), 0), n_elem - 1)
     return e, z - e

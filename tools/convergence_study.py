@@ -109,7 +109,7 @@ def study_h(hs, dt, stiff_shear):
     print(f"\n## element size (dt = {dt:g} s)")
     print(f"{'h [m]':>8} {'peak [N]':>14} {'change [N]':>12} {'rel change':>11} {'ratio':>7} "
           f"{'wheel':>5} {'x [m]':>7} {'wall [s]':>9}")
-    hs_ok, peaks = [], []
+    hs_ok, peaks, results = [], [], []
     for h in hs:
         t0 = time.perf_counter()
         r = run_batch([scenario(stiff_shear, dt_s=dt, element_length_m=h)])[0]
@@ -118,6 +118,7 @@ def study_h(hs, dt, stiff_shear):
             continue
         hs_ok.append(h)
         peaks.append(peak(r))
+        results.append(r)
         w = int(np.argmax(r.max_contact_force))
         x = r.position[int(np.argmax(r.contact_force[:, w]))] - WHEEL_OFFSETS[w]
         ch = peaks[-1] - peaks[-2] if len(peaks) > 1 else float("nan")
@@ -128,6 +129,11 @@ def study_h(hs, dt, stiff_shear):
     ch = np.abs(np.diff(peaks))
     if len(ch) >= 2 and np.all(ch > 0):
         print(f"observed order of the change (polyfit log-log): {rate(np.asarray(hs_ok[1:]), ch):.2f}")
+    if len(results) >= 3:
+        err = np.array([series_rms_error(r, results[-1], dt) for r in results[:-1]])
+        print(f"contact-force series RMS error against h = {hs_ok[-1]:g} m [N]: "
+              + ", ".join(f"{h:g}: {e:.2f}" for h, e in zip(hs_ok, err))
+              + f"; observed order (polyfit log-log) {rate(np.asarray(hs_ok[:-1]), err):.2f}")
 
 
 def study_length(lengths, dt, h, stiff_shear):
