@@ -44,7 +44,7 @@ SLOT_OFFSET = 1 << 20
 NODE_SNAP = 1e-7  # = tmem.track.NODE_SNAP
 
 PARAMS = ("dt V h phi r_rear r_front Ls k1 c1 k2 c2 k3 c3 kbs cbs ms_inv mb_inv gs gb sw cf "
-          "yr_far ys_far yb_far a0 a1 a2 a3 a4 a5 a6 a7 G kH amp lam s_init EI kGA").split()
+          "yr_far ys_far yb_far a0 a1 a2 a3 a4 a5 a6 a7 G kH amp lam s_init EI kGA inv_h cphi").split()
 IPARAMS = ("contact nvoid n_elem sleepers tensionless rec_start rec_every hi_prev n_total "
            "diverged").split()
 PIDX = {k: i for i, k in enumerate(PARAMS)}
@@ -167,10 +167,9 @@ class BatchEngine:
 
     # ------------------------------------------------------------------ helpers
     @ti.func
-    def shape_y(self, xi, h, phi):
+    def shape_y(self, xi, h, inv_h, phi, c):
         """Deflection shape functions of the interdependent element (see tmem.rail) and
-        their r-derivatives at local coordinate xi."""
-        c = 1.0 / (1.0 + phi)
+        their r-derivatives at local coordinate xi; inv_h = 1 / h, c = 1 / (1 + phi)."""
         x2 = xi * xi
         x3 = x2 * xi
         n = ti.Vector([
@@ -180,35 +179,36 @@ class BatchEngine:
             c * h * (x3 - (1 - phi / 2) * x2 - (phi / 2) * xi),
         ])
         dn = ti.Vector([
-            c / h * (6 * x2 - 6 * xi - phi),
+            c * inv_h * (6 * x2 - 6 * xi - phi),
             c * (3 * x2 - (4 + phi) * xi + (1 + phi / 2)),
-            c / h * (-6 * x2 + 6 * xi + phi),
+            c * inv_h * (-6 * x2 + 6 * xi + phi),
             c * (3 * x2 - (2 - phi) * xi - phi / 2),
         ])
         return n, dn
 
     @ti.func
     def local_compliance(self, xi, h, EI, kGA):
-        """In-element compliance g(xi) of a point force (tmem.rail.in_element_compliance) and
-        its derivative dg/dr along the element (r = xi h)."""
-        la = ti.max(xi * h, 1e-12 * h)
-        lb = ti.max((1.0 - xi) * h, 1e-12 * h)
+        """In-element compliance g(xi) of a point force and its derivative dg/dr along the
+        element (r = xi h): tmem.rail.in_element_compliance(_slope), one division."""
         c = 12.0 * EI / kGA
-        da = la * la * la + c * la
-        db = lb * lb * lb + c * lb
-        ka = EI / da
-        kb = EI / db
-        dka = -EI * (3.0 * la * la + c) / (da * da)  # d ka / d la
-        dkb = -EI * (3.0 * lb * lb + c) / (db * db)
-        k11 = 12.0 * (ka + kb)
-        k12 = -6.0 * la * ka + 6.0 * lb * kb
-        k22 = (4.0 * la * la + c) * ka + (4.0 * lb * lb + c) * kb
-        d11 = 12.0 * (dka - dkb)  # d/dr with d la/dr = 1, d lb/dr = -1
-        d12 = -6.0 * (ka + la * dka) - 6.0 * (kb + lb * dkb)
-        d22 = 8.0 * la * ka + (4.0 * la * la + c) * dka - 8.0 * lb * kb - (4.0 * lb * lb + c) * dkb
-        det = k11 * k22 - k12 * k12
-        ddet = d11 * k22 + k11 * d22 - 2.0 * k12 * d12
-        return k22 / det, (d22 * det - k22 * ddet) / (det * det)
+        a = xi * h
+        b = h - a
+        A = a * (a * a + c)
+        B = b * (b * b + c)
+        Ad = 3.0 * a * a + c
+        Bd = -(3.0 * b * b + c)
+        ta = 4.0 * a * a + c
+        tb = 4.0 * b * b + c
+        S = ta * B + tb * A
+        Sd = 8.0 * a * B + ta * Bd - 8.0 * b * A + tb * Ad
+        m = b * A - a * B
+        md = b * Ad - a * Bd - A - B
+        Q = 12.0 * (A + B) * S - 36.0 * m * m
+        Qd = 12.0 * ((Ad + Bd) * S + (A + B) * Sd) - 72.0 * m * md
+        iq = 1.0 / (Q * EI)
+        num = A * B * S
+        g = num * iq
+        return g, ((Ad * B + A * Bd) * S + A * B * Sd - g * EI * Qd) * iq
 
     @ti.func
     def support(self, d, dd, k2, c2, phi, gap, tl):
@@ -304,18 +304,21 @@ class BatchEngine:
         EI = self.par[b, PIDX["EI"]]
         kGA = self.par[b, PIDX["kGA"]]
         n_el = self.ipar[b, IIDX["n_elem"]]
+        inv_h = self.par[b, PIDX["inv_h"]]
+        cphi = self.par[b, PIDX["cphi"]]
+        ns = self.ns
+        sl = self.slot(lo)
         for i in range(lo, hi + 1):
-            sl = self.slot(i)
             vsp = self.vs[b, sl] + dt * self.as_[b, sl]
             ys = self.ys[b, sl] + dt * self.vs[b, sl] + half * self.as_[b, sl]
             self.ys[b, sl] = ys
             self.yb[b, sl] = self.yb[b, sl] + dt * self.vb[b, sl] + half * self.ab[b, sl]
-            z = (i * Ls - s1 - r_rear) / h
+            z = (i * Ls - s1 - r_rear) * inv_h
             # on a node up to round-off: always the element ahead (tmem.track.NODE_SNAP)
             if ti.abs(z - ti.round(z)) < NODE_SNAP:
                 z = ti.round(z)
             e = ti.min(ti.max(ti.cast(ti.floor(z), ti.i32), 0), n_el - 1)
-            N, dN = self.shape_y(z - e, h, phi_r)
+            N, dN = self.shape_y(z - e, h, inv_h, phi_r, cphi)
             p0 = 2 * e + HB
             yr = yr_far
             vr = 0.0
@@ -336,6 +339,9 @@ class BatchEngine:
             self.P[b, sl] = P
             for k in ti.static(range(4)):
                 self.R[g, p0 + k][l] -= N[k] * P
+            sl += 1
+            if sl == ns:
+                sl = 0
         # vehicle: Taylor predictor of all DOFs, suspension forces on the wheels
         nd = self.nd
         for k in range(nd):
@@ -429,8 +435,9 @@ class BatchEngine:
         gs = self.par[b, PIDX["gs"]]
         gb = self.par[b, PIDX["gb"]]
         yb_far = self.par[b, PIDX["yb_far"]]
+        ns = self.ns
+        sl = self.slot(lo)
         for i in range(lo, hi + 1):
-            sl = self.slot(i)
             vsp = self.vs[b, sl] + dt * self.as_[b, sl]
             vbp = self.vb[b, sl] + dt * self.ab[b, sl]
             f = self.support(self.ys[b, sl] - self.yb[b, sl], vsp - vbp, k2, c2,
@@ -441,23 +448,31 @@ class BatchEngine:
             ybr = yb_far
             vbr = 0.0
             if i > lo:
-                sll = self.slot(i - 1)
+                sll = sl - 1
+                if sll < 0:
+                    sll = ns - 1
                 ybl = self.yb[b, sll]
                 vbl = self.vb[b, sll] + dt * self.ab[b, sll]
+            slr = sl + 1
+            if slr == ns:
+                slr = 0
             if i < hi:
-                slr = self.slot(i + 1)
                 ybr = self.yb[b, slr]
                 vbr = self.vb[b, slr] + dt * self.ab[b, slr]
             yb = self.yb[b, sl]
             # Eq. 1d: support, subgrade, shear coupling to the neighbouring ballast masses
             fb = f - k3 * yb - c3 * vbp - kbs * (2 * yb - ybl - ybr) - cbs * (2 * vbp - vbl - vbr) + gb
             self.abn[b, sl] = fb * mb_inv
+            sl = slr
+        sl = self.slot(lo)
         for i in range(lo, hi + 1):
-            sl = self.slot(i)
             self.vs[b, sl] = self.vs[b, sl] + 0.5 * dt * (self.as_[b, sl] + self.asn[b, sl])
             self.as_[b, sl] = self.asn[b, sl]
             self.vb[b, sl] = self.vb[b, sl] + 0.5 * dt * (self.ab[b, sl] + self.abn[b, sl])
             self.ab[b, sl] = self.abn[b, sl]
+            sl += 1
+            if sl == ns:
+                sl = 0
         for r in range(nq):
             f = self.fg[b, r]
             for k in range(nd):

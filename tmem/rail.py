@@ -83,6 +83,33 @@ def shape_functions(xi: np.ndarray, h: float, phi: float):
     return ny, dny, npsi, dnpsi
 
 
+def _compliance(xi, h: float, EI: float, kappa_GA: float):
+    """g(xi) and dg/dr, as one rational function (the engine evaluates the same expression).
+
+    The element split at a = xi h, b = h - a into two interdependent elements, clamped at
+    the outer ends: with c = 12 EI / kappa_GA, A = a (a^2 + c), B = b (b^2 + c), the load
+    point's stiffness matrix is EI / (A B) [[12 (A + B), 6 (b A - a B)],
+    [6 (b A - a B), (4a^2 + c) B + (4b^2 + c) A]] (deflection, rotation) and
+    g = (K^-1)_11 = A B S / (EI Q) with S = (4a^2 + c) B + (4b^2 + c) A and
+    Q = 12 (A + B) S - 36 (b A - a B)^2. No singularity at the nodes (g = 0 there)."""
+    xi = np.asarray(xi, dtype=float)
+    c = 12.0 * EI / kappa_GA
+    a = xi * h
+    b = h - a
+    A, B = a * (a * a + c), b * (b * b + c)
+    Ad, Bd = 3.0 * a * a + c, -(3.0 * b * b + c)  # d/dr with da/dr = 1, db/dr = -1
+    ta, tb = 4.0 * a * a + c, 4.0 * b * b + c
+    S = ta * B + tb * A
+    Sd = 8.0 * a * B + ta * Bd - 8.0 * b * A + tb * Ad
+    m = b * A - a * B
+    md = b * Ad - a * Bd - A - B
+    Q = 12.0 * (A + B) * S - 36.0 * m * m
+    Qd = 12.0 * ((Ad + Bd) * S + (A + B) * Sd) - 72.0 * m * md
+    iq = 1.0 / (Q * EI)
+    g = A * B * S * iq
+    return g, ((Ad * B + A * Bd) * S + A * B * Sd - g * EI * Qd) * iq
+
+
 def in_element_compliance(xi, h: float, EI: float, kappa_GA: float):
     """Local compliance g(xi) [m/N] of a point force inside an element.
 
@@ -93,15 +120,7 @@ def in_element_compliance(xi, h: float, EI: float, kappa_GA: float):
     and condensing their clamped ends. Zero at the nodes. A pad force P applied at xi then
     meets the rail at N(xi)^T u - g(xi) P (SPEC section 2, "Point forces inside elements").
     """
-    xi = np.asarray(xi, dtype=float)
-    a = np.maximum(xi * h, 1e-12 * h)
-    b = np.maximum((1.0 - xi) * h, 1e-12 * h)
-    pa, pb = 12.0 * EI / (kappa_GA * a * a), 12.0 * EI / (kappa_GA * b * b)
-    ka, kb = EI / (a**3 * (1.0 + pa)), EI / (b**3 * (1.0 + pb))
-    k11 = 12.0 * (ka + kb)
-    k12 = -6.0 * a * ka + 6.0 * b * kb
-    k22 = (4.0 + pa) * a * a * ka + (4.0 + pb) * b * b * kb
-    return k22 / (k11 * k22 - k12 * k12)
+    return _compliance(xi, h, EI, kappa_GA)[0]
 
 
 def in_element_compliance_slope(xi, h: float, EI: float, kappa_GA: float):
@@ -109,27 +128,12 @@ def in_element_compliance_slope(xi, h: float, EI: float, kappa_GA: float):
 
     A pad that stays at a fixed place of the track moves through the moving mesh at dr/dt = -V,
     so the rail point it meets, w = N(xi)^T u - g(xi) P, moves at
-    dw/dt = N^T du/dt - V (dN/dr)^T u + V (dg/dr) P. The pad damper must see this rate of the
-    same w its spring sees: dN/dr jumps at the nodes (the element shear strain is constant per
-    element) and V (dg/dr) P jumps by the opposite amount (dg/dr = +-1/(kappa G A) at the
-    nodes in the shear limit), so their sum is continuous as the pad crosses a node.
+    dw/dt = N^T du/dt - V (dN/dr)^T u + V (dg/dr) P: the pad damper must see this rate of the
+    same w its spring sees. In statics (u following the load) w is the exact deflection under
+    the pad and smooth as the pad crosses a node, where dN/dr u jumps (the element's shear
+    strain is constant per element) and dg/dr = +-1/(kappa G A) jumps with it.
     """
-    xi = np.asarray(xi, dtype=float)
-    a = np.maximum(xi * h, 1e-12 * h)
-    b = np.maximum((1.0 - xi) * h, 1e-12 * h)
-    c = 12.0 * EI / kappa_GA
-    da, db = a**3 + c * a, b**3 + c * b
-    ka, kb = EI / da, EI / db  # = EI / (a^3 (1 + phi_a)) as in in_element_compliance
-    dka, dkb = -EI * (3 * a * a + c) / da**2, -EI * (3 * b * b + c) / db**2
-    k11 = 12.0 * (ka + kb)
-    k12 = -6.0 * a * ka + 6.0 * b * kb
-    k22 = (4 * a * a + c) * ka + (4 * b * b + c) * kb
-    # d/dr with da/dr = 1, db/dr = -1
-    d11 = 12.0 * (dka - dkb)
-    d12 = -6.0 * (ka + a * dka) - 6.0 * (kb + b * dkb)
-    d22 = 8 * a * ka + (4 * a * a + c) * dka - 8 * b * kb - (4 * b * b + c) * dkb
-    det = k11 * k22 - k12 * k12
-    return (d22 * det - k22 * (d11 * k22 + k11 * d22 - 2 * k12 * d12)) / (det * det)
+    return _compliance(xi, h, EI, kappa_GA)[1]
 
 
 def deflection_shape(xi: float, h: float, phi: float) -> tuple[np.ndarray, np.ndarray]:

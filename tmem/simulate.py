@@ -94,7 +94,8 @@ def _pack(inst: Instance) -> tuple[dict, dict]:
         G=sc.contact.G, kH=sc.contact.k_H,
         amp=irr.amplitude if irr.kind == "sine" else 0.0,
         lam=irr.wavelength if irr.kind == "sine" else 1.0, s_init=inst.s_init,
-        EI=tr.rail.EI, kGA=tr.rail.kappa_GA, **{
+        EI=tr.rail.EI, kGA=tr.rail.kappa_GA, inv_h=1.0 / inst.mesh.h,
+        cphi=1.0 / (1.0 + inst.bands.phi), **{
             k: c[k] for k in ("a0", "a1", "a2", "a3", "a4", "a5", "a6", "a7")},
     )
     contact = (CONTACT_PRESCRIBED if inst.vehicle.prescribed else
