@@ -100,10 +100,14 @@ def small_run(tmp_path_factory) -> tuple[Path, object]:
 
 def test_run_writes_timeseries_with_all_columns(small_run):
     """The run writes timeseries.parquet with time, position, the per-wheel series of all four
-    wheels, the void sleeper's displacement, and the version and scenario in its metadata."""
+    wheels, the void sleeper's and its ballast mass's displacement, the car body and bogie
+    DOFs, and the version and scenario in its metadata."""
     out, _ = small_run
     table = pq.read_table(out / "timeseries.parquet")
-    expected = {"t_s", "position_m", "void_sleeper_displacement_m_s0"}
+    expected = {"t_s", "position_m", "void_sleeper_displacement_m_s0",
+                "void_ballast_displacement_m_s0", "car_body_displacement_m", "car_body_pitch_rad",
+                "front_bogie_displacement_m", "front_bogie_pitch_rad",
+                "rear_bogie_displacement_m", "rear_bogie_pitch_rad"}
     for j in range(1, 5):
         expected |= {f"contact_force_N_w{j}", f"rail_deflection_m_w{j}", f"wheel_displacement_m_w{j}"}
     assert set(table.column_names) == expected

@@ -63,6 +63,20 @@ def test_contact_force_series_match_reference(case1_pair):
                                ref.max_void_sleeper_displacement, rtol=1e-2)
 
 
+def test_vehicle_and_void_ballast_channels_match_reference(case1_pair):
+    """The other recorded channels agree too: the car body and bogie bounce within 1 % of
+    their range over the passage at every step (pitch likewise), and the ballast mass under
+    the hanging sleeper within 2 % of its largest excursion."""
+    fast, ref = case1_pair
+    for k in range(fast.vehicle_upper.shape[1]):
+        a, b = fast.vehicle_upper[:, k], ref.vehicle_upper[:, k]
+        assert np.abs(a - b).max() < 0.01 * np.ptp(b), k
+    yb_f, yb_r = fast.void_ballast_displacement[:, 0], ref.void_ballast_displacement[:, 0]
+    ok = np.isfinite(yb_r)
+    assert np.array_equal(ok, np.isfinite(yb_f))
+    assert np.abs(yb_f[ok] - yb_r[ok]).max() < 0.02 * np.abs(yb_r[ok]).max()
+
+
 def test_gap_partial_loss_self_weight_match_reference():
     """The nonlinear supports agree too: a void with a 0.3 mm gap and a half-lost support
     next to a fully hanging sleeper, tensionless ballast everywhere, track self-weight on,

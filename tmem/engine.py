@@ -46,7 +46,7 @@ NODE_SNAP = 1e-7  # = tmem.track.NODE_SNAP
 PARAMS = ("dt V h phi r_rear r_front Ls k1 c1 k2 c2 k3 c3 kbs cbs ms_inv mb_inv gs gb sw cf "
           "yr_far ys_far yb_far a0 a1 a2 a3 a4 a5 a6 a7 G kH amp lam s_init EI kGA inv_h cphi").split()
 IPARAMS = ("contact nvoid n_elem sleepers tensionless rec_start rec_every hi_prev n_total "
-           "diverged").split()
+           "diverged frame_every").split()
 PIDX = {k: i for i, k in enumerate(PARAMS)}
 IIDX = {k: i for i, k in enumerate(IPARAMS)}
 
@@ -84,20 +84,23 @@ class BatchEngine:
     template kernel would recompile it).
 
     Shapes: B instances in G = ceil(B / LANES) groups, n rail DOFs, ns sleeper slots, nd
-    vehicle DOFs (nq upper + nw wheels), nv void slots, nrec recorded rows and
-    nch = 3 nw + nv recorded channels per instance. Lane-vector fields (rail): index [g, p];
+    vehicle DOFs (nq upper + nw wheels), nv void slots, nrec recorded rows with
+    nch = 3 nw + 2 nv + nq channels per instance (contact force, rail under and displacement
+    of each wheel; each void's sleeper and ballast mass; the upper vehicle DOFs), and nfr
+    frames (the rail's nodal deflections and every sleeper slot's sleeper and ballast
+    displacement, at every ``frame_every``-th recorded row; nfr = 0: none). Lane-vector fields (rail): index [g, p];
     scalar fields: index [b] with b = LANES g + l. Rail rows are padded by HB zeros at both
     ends (row p of the matrix is row p + HB of a padded field), so band loops need no tests.
     """
 
-    def __init__(self, B, n, ns, nq, nw, nv, nrec, winkler):
+    def __init__(self, B, n, ns, nq, nw, nv, nrec, winkler, nfr=0):
         init()
         G = n_groups(B)
         Bp = G * LANES
         nd = nq + nw
         nv1 = max(nv, 1)
-        nch = 3 * nw + nv1
-        self.shape = (B, n, ns, nq, nw, nv, nrec, winkler)
+        nch = 3 * nw + 2 * nv1 + nq
+        self.shape = (B, n, ns, nq, nw, nv, nrec, winkler, nfr)
         self.B, self.G, self.Bp = B, G, Bp
         self.n, self.ns, self.nq, self.nw, self.nd, self.nv, self.nch = n, ns, nq, nw, nd, nv1, nch
         self.winkler = int(bool(winkler))
@@ -150,6 +153,10 @@ class BatchEngine:
         self.dmax = ti.field(f64, shape=Bp)
         self.vmax = ti.field(f64, shape=Bp)
         self.hist = ti.field(f64, shape=(Bp, max(nrec, 1), nch))
+        self.nfr = nfr
+        self.fr_rail = ti.field(f64, shape=(Bp, max(nfr, 1), n // 2 if nfr else 1))
+        self.fr_ys = ti.field(f64, shape=(Bp, max(nfr, 1), ns if nfr else 1))
+        self.fr_yb = ti.field(f64, shape=(Bp, max(nfr, 1), ns if nfr else 1))
 
     def nbytes(self) -> int:
         """Bytes held in this batch's fields."""
@@ -517,9 +524,23 @@ class BatchEngine:
                     for k in range(nv):
                         i = self.vidx[b, k]
                         val = ti.math.nan
+                        valb = ti.math.nan
                         if i >= lo and i <= hi:
                             val = self.ys[b, self.slot(i)]
+                            valb = self.yb[b, self.slot(i)]
                         self.hist[b, row, 3 * nw + k] = val
+                        self.hist[b, row, 3 * nw + self.nv + k] = valb
+                    for r in range(nq):
+                        self.hist[b, row, 3 * nw + 2 * self.nv + r] = self.x[b, r]
+                fe = self.ipar[b, IIDX["frame_every"]]
+                if ti.static(self.nfr > 0):
+                    if fe > 0 and row % fe == 0 and row // fe < self.nfr:
+                        fr = row // fe
+                        for k in range(self.n // 2):
+                            self.fr_rail[b, fr, k] = self.u[g, 2 * k + HB][l] + yr_far
+                        for k in range(self.ns):
+                            self.fr_ys[b, fr, k] = self.ys[b, k]
+                            self.fr_yb[b, fr, k] = self.yb[b, k]
 
     # ------------------------------------------------------------------ one step of a group
     @ti.func

@@ -4,8 +4,13 @@
     One row per recorded step. Columns (downward positive, SI):
     ``t_s``, ``position_m`` (x of the front wheel), for each wheel ``j = 1..n`` (front to
     rear) ``contact_force_N_w{j}``, ``rail_deflection_m_w{j}``, ``wheel_displacement_m_w{j}``,
-    and for each void ``void_sleeper_displacement_m_s{sleeper}`` (the void's sleeper index;
-    NaN while that sleeper is outside the truncated segment). The schema metadata holds
+    for each void ``void_sleeper_displacement_m_s{sleeper}`` and
+    ``void_ballast_displacement_m_s{sleeper}`` (the void's sleeper index; NaN while that
+    sleeper is outside the truncated segment; the ballast mass under it, NaN on tracks
+    without ballast masses), and the vehicle's upper DOFs (``tmem.vehicle.UPPER_COLUMNS``:
+    ``car_body_displacement_m``, ``car_body_pitch_rad``, ``front_bogie_...``,
+    ``rear_bogie_...`` for the 10-DOF vehicle, nose-down positive;
+    ``sprung_mass_displacement_m`` for a wheel with a sprung mass). The schema metadata holds
     ``tmem_version`` and ``tmem_scenario`` (the resolved scenario as JSON).
 ``out_dir/summary.json``
     Static wheel loads, contact-force extremes and DAF (max contact force / static wheel
@@ -30,6 +35,7 @@ import pyarrow.parquet as pq
 
 from . import __version__
 from .results import RunResult
+from .vehicle import UPPER_COLUMNS
 
 __all__ = ["summarize", "write_run", "TIMESERIES_FILE", "SUMMARY_FILE"]
 
@@ -106,8 +112,13 @@ def timeseries_table(result: RunResult, resolved: dict) -> pa.Table:
         for j in range(n_wheels):
             columns[f"{name}_w{j + 1}"] = series[:, j]
     voids = np.asarray(result.void_sleeper_displacement, dtype=float)
+    ballast = np.asarray(result.void_ballast_displacement, dtype=float)
     for k, void in enumerate(result.scenario.voids):
         columns[f"void_sleeper_displacement_m_s{void.sleeper}"] = voids[:, k]
+        columns[f"void_ballast_displacement_m_s{void.sleeper}"] = ballast[:, k]
+    upper = np.asarray(result.vehicle_upper, dtype=float)
+    for k, name in enumerate(UPPER_COLUMNS[result.scenario.vehicle.kind][: upper.shape[1]]):
+        columns[name] = upper[:, k]
     metadata = {
         "tmem_version": __version__,
         "tmem_scenario": json.dumps(json_ready(resolved)),

@@ -102,7 +102,7 @@ class _Reference:
         n_total = inst.n_total if max_steps is None else min(inst.n_total, max_steps)
         every = inst.scenario.numerics.record_every
         nrec = max((n_total - inst.rec_start) // every + 1, 0)
-        hist = np.full((nrec, 3 * nw + nv), np.nan)
+        hist = np.full((nrec, 3 * nw + 2 * nv + nq), np.nan)
         fmax, fmin = np.full(nw, -np.inf), np.full(nw, np.inf)
         dmax, vmax = -np.inf, -np.inf
         diverged = False
@@ -146,21 +146,26 @@ class _Reference:
                 defl = x[self.wdofs] + yr_far
                 fmax, fmin = np.maximum(fmax, F), np.minimum(fmin, F)
                 dmax = max(dmax, float(np.max(defl)))
-                ysv = np.full(nv, np.nan)
+                ysv, ybv = np.full(nv, np.nan), np.full(nv, np.nan)
                 for k, vd in enumerate(inst.scenario.voids):
                     if lo <= vd.sleeper <= hi:
                         ysv[k] = x[iS + self.slot(vd.sleeper)]
+                        if self.ballasted:
+                            ybv[k] = x[iB + self.slot(vd.sleeper)]
                         vmax = max(vmax, ysv[k])
                 m = step + 1 - inst.rec_start
                 if m % every == 0:
                     wdisp = defl if inst.vehicle.prescribed else x[iV + nq:]
-                    hist[m // every] = np.concatenate([F, defl, wdisp, ysv])
+                    hist[m // every] = np.concatenate([F, defl, wdisp, ysv, ybv, x[iV:iV + nq]])
         wall = time.perf_counter() - t0
         rows = inst.rec_start + np.arange(nrec) * every
         return RunResult(
             scenario=inst.scenario, t=rows * inst.dt, position=inst.position(rows),
             contact_force=hist[:, :nw], rail_deflection=hist[:, nw:2 * nw],
-            wheel_displacement=hist[:, 2 * nw:3 * nw], void_sleeper_displacement=hist[:, 3 * nw:],
+            wheel_displacement=hist[:, 2 * nw:3 * nw],
+            void_sleeper_displacement=hist[:, 3 * nw:3 * nw + nv],
+            void_ballast_displacement=hist[:, 3 * nw + nv:3 * nw + 2 * nv],
+            vehicle_upper=hist[:, 3 * nw + 2 * nv:],
             static_wheel_load=inst.vehicle.static_loads.copy(), max_contact_force=fmax,
             min_contact_force=fmin, max_rail_deflection=dmax,
             max_void_sleeper_displacement=vmax if nv else float("nan"), diverged=diverged,

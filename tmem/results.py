@@ -2,11 +2,34 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from .model import Scenario
+
+
+@dataclass
+class Frames:
+    """Snapshots of the whole truncated segment at some recorded rows (``run(...,
+    frame_every=k)``: every k-th row), for pictures of the passage.
+
+    rows : ndarray, shape (nf,), indices into the recorded series (``RunResult.t[rows]``)
+    node_r : ndarray, shape (n_nodes,) [m], rail nodes in the moving frame, relative to the
+        front wheel (negative behind it); the node at r is at x = position + r on the track
+    rail_deflection : ndarray, shape (nf, n_nodes) [m]
+    sleeper_index : ndarray, shape (nf, n_sleepers), int, the sleepers in the segment
+        (track index, x = index * sleeper spacing), -1 for unused slots
+    sleeper_displacement, ballast_displacement : ndarray, shape (nf, n_sleepers) [m], NaN
+        for unused slots (ballast: NaN on tracks without ballast masses)
+    """
+
+    rows: np.ndarray
+    node_r: np.ndarray
+    rail_deflection: np.ndarray
+    sleeper_index: np.ndarray
+    sleeper_displacement: np.ndarray
+    ballast_displacement: np.ndarray
 
 
 @dataclass
@@ -22,6 +45,11 @@ class RunResult:
     wheel_displacement : ndarray, shape (n_rec, n_wheels) [m]
     void_sleeper_displacement : ndarray, shape (n_rec, n_voids) [m]; NaN while that
         sleeper is outside the truncated segment
+    void_ballast_displacement : ndarray, shape (n_rec, n_voids) [m], the ballast mass under
+        each void's sleeper (NaN outside the segment, and on tracks without ballast masses)
+    vehicle_upper : ndarray, shape (n_rec, n_upper), the upper vehicle DOFs (tmem.vehicle
+        order: ten_dof car body bounce [m], pitch [rad], front bogie, rear bogie; wheel with
+        a sprung mass: its displacement [m]; downward and nose-down positive)
     static_wheel_load : ndarray, shape (n_wheels,) [N], contact force in static equilibrium
     max_contact_force, min_contact_force : ndarray, shape (n_wheels,) [N], over every step
         of the passage (not only the recorded ones)
@@ -46,6 +74,9 @@ class RunResult:
     dt: float
     n_steps: int
     wall_time_s: float
+    void_ballast_displacement: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    vehicle_upper: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    frames: Frames | None = None
 
     @property
     def daf(self) -> np.ndarray:

@@ -14,7 +14,7 @@ import numpy as np
 
 from .instance import Instance, build_instance, effective_factors, newmark_constants
 from .model import GRAVITY, Scenario
-from .results import RunResult
+from .results import Frames, RunResult
 from .track import slot_of
 
 _ENGINES: dict = {}
@@ -38,19 +38,22 @@ def _structure_key(inst: Instance):
             num.dt, num.newmark_gamma, num.newmark_beta)
 
 
-def run(scenario: Scenario) -> RunResult:
-    """Simulate one instance (a batch of one)."""
-    return run_batch([scenario])[0]
+def run(scenario: Scenario, frame_every: int = 0) -> RunResult:
+    """Simulate one instance (a batch of one); ``frame_every=k > 0`` also keeps snapshots of
+    the whole segment at every k-th recorded row (``RunResult.frames``)."""
+    return run_batch([scenario], frame_every=frame_every)[0]
 
 
 def run_batch(scenarios: Sequence[Scenario], progress: Callable[[int, int], None] | None = None,
               chunk_steps: int = 4096, batch_size: int | None = None,
-              record: bool = True) -> list[RunResult]:
+              record: bool = True, frame_every: int = 0) -> list[RunResult]:
     """Simulate every scenario; returns results in input order.
 
     progress(done, total) is called between kernel chunks with instance-steps done/total.
     ``batch_size`` caps the instances per kernel batch (default: all of a group at once).
     ``record=False`` keeps only the passage statistics (no series): what ensembles need.
+    ``frame_every=k > 0`` keeps snapshots of the whole segment (rail, sleepers, ballast) at
+    every k-th recorded row (``RunResult.frames``).
     """
     insts = [build_instance(sc) for sc in scenarios]
     groups: dict = {}
@@ -66,7 +69,7 @@ def run_batch(scenarios: Sequence[Scenario], progress: Callable[[int, int], None
             # length side by side (results do not depend on lanes or order)
             part = sorted(idx[c : c + bs], key=lambda k: insts[k].n_total)
             res = _run_group([insts[k] for k in part], progress, chunk_steps, done, total,
-                             record)
+                             record, frame_every if record else 0)
             for k, r in zip(part, res):
                 out[k] = r
     return out  # type: ignore[return-value]
@@ -104,7 +107,7 @@ def _pack(inst: Instance) -> tuple[dict, dict]:
         contact=contact, nvoid=len(sc.voids), n_elem=inst.mesh.n_elem,
         sleepers=int(tr.has_sleepers), tensionless=int(tr.tensionless_ballast),
         rec_start=inst.rec_start, rec_every=num.record_every, hi_prev=inst.sleeper_hi,
-        n_total=inst.n_total, diverged=0,
+        n_total=inst.n_total, diverged=0, frame_every=0,
     )
     return par, ipar
 
@@ -129,7 +132,7 @@ def _lanes(arr: np.ndarray, G: int) -> np.ndarray:
 
 
 def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int],
-               total: int, record: bool = True) -> list[RunResult]:
+               total: int, record: bool = True, frame_every: int = 0) -> list[RunResult]:
     from .engine import HB, IPARAMS, LANES, PARAMS, n_groups
 
     t0 = time.perf_counter()
@@ -146,7 +149,8 @@ def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int
     nrec = max(_n_rec(i, record) for i in insts)
     nrec = _capacity(nrec, 1) if nrec else 0
     winkler = first.scenario.track.kind == "winkler"
-    eng = _engine((cap, n, ns, nq, nw, nv, nrec, winkler))
+    nfr = _capacity((nrec - 1) // frame_every + 1, 1) if frame_every and nrec else 0
+    eng = _engine((cap, n, ns, nq, nw, nv, nrec, winkler, nfr))
     nd, nv1 = eng.nd, eng.nv
 
     b = first.bands
@@ -182,6 +186,7 @@ def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int
     for k, inst in enumerate(padded):
         p, ip = _pack(inst)
         par[k] = [p[name] for name in PARAMS]
+        ip["frame_every"] = frame_every if nfr else 0
         ipar[k] = [ip[name] for name in IPARAMS]
         u[k, HB : HB + n], a[k, HB : HB + n] = inst.u0, inst.a0_rail
         slot_f["ys"][k], slot_f["yb"][k], slot_f["as_"][k] = inst.ys0, inst.yb0, inst.as0
@@ -252,6 +257,7 @@ def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int
                   batch=B, capacity=cap)
 
     hist = eng.hist.to_numpy()
+    frames = (eng.fr_rail.to_numpy(), eng.fr_ys.to_numpy(), eng.fr_yb.to_numpy()) if nfr else None
     fmax, fmin = eng.fmax.to_numpy(), eng.fmin.to_numpy()
     dmax, vmax = eng.dmax.to_numpy(), eng.vmax.to_numpy()
     ip = eng.ipar.to_numpy()
@@ -262,6 +268,9 @@ def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int
         t = rows * inst.dt
         h = hist[k, :nr]
         nvk = len(inst.scenario.voids)
+        vb = h[:, 3 * nw + nv1 : 3 * nw + nv1 + nvk].copy()
+        if inst.scenario.track.kind != "ballasted":
+            vb[:] = np.nan
         out.append(RunResult(
             scenario=inst.scenario, t=t, position=inst.position(rows),
             contact_force=h[:, :nw].copy(), rail_deflection=h[:, nw : 2 * nw].copy(),
@@ -273,5 +282,33 @@ def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int
             max_void_sleeper_displacement=float(vmax[k]) if nvk else float("nan"),
             diverged=bool(ip[k, IPARAMS.index("diverged")]),
             dt=inst.dt, n_steps=inst.n_total, wall_time_s=wall,
+            void_ballast_displacement=vb,
+            vehicle_upper=h[:, 3 * nw + 2 * nv1 : 3 * nw + 2 * nv1 + nq].copy(),
+            frames=_frames(inst, rows, frame_every, *(f[k] for f in frames)) if frames else None,
         ))
     return out
+
+
+def _frames(inst: Instance, rows: np.ndarray, every: int, rail, ys, yb) -> Frames:
+    """Frames of one instance from the engine's snapshot rows (sleeper slots -> indices)."""
+    from .track import sleepers_in_segment
+
+    keep = np.arange(0, len(rows), every)
+    tr = inst.scenario.track
+    ns = inst.n_slots
+    index = np.full((len(keep), ns), -1, dtype=np.int64)
+    ys_out = np.full((len(keep), ns), np.nan)
+    yb_out = np.full((len(keep), ns), np.nan)
+    for f, row in enumerate(keep):
+        if not tr.has_sleepers:
+            continue
+        lo, hi = sleepers_in_segment(float(inst.position(rows[row])), tr.sleeper_spacing,
+                                     inst.mesh.r_rear, inst.mesh.r_front)
+        idx = np.arange(lo, hi + 1)
+        sl = [slot_of(int(i), ns) for i in idx]
+        index[f, : len(idx)] = idx
+        ys_out[f, : len(idx)] = ys[f, sl]
+        if tr.kind == "ballasted":
+            yb_out[f, : len(idx)] = yb[f, sl]
+    return Frames(rows=keep, node_r=inst.mesh.r_rear + inst.mesh.h * np.arange(inst.mesh.n_nodes), rail_deflection=rail[: len(keep)].copy(),
+                  sleeper_index=index, sleeper_displacement=ys_out, ballast_displacement=yb_out)
