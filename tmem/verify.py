@@ -10,15 +10,15 @@ table; the tests assert on the same functions.
    (:func:`tmem.winkler.steady_state_deflection`).
 2. **Static.** A 100 kN load at rest over a sleeper and at mid-span of the Table 3 track:
    tmem's static start against the exact solution of :mod:`tmem.exact_static` (sleepers on
-   mesh nodes: exact; sleepers inside elements: the in-element compliance is missing, within
-   1 %), and vertical equilibrium (ground reactions = load).
+   mesh nodes, and inside elements with the in-element compliance: exact to round-off), and
+   vertical equilibrium (ground reactions = load).
 3. **Sheng et al. (section 4.1).** The steady state repeats from bay to bay.
 4. **Source paper, section 4.2 (Fig. 6 and 7).** Cases 1-9 at 240, 320 and 360 km/h in one
    batch: case 2 about 9 % below case 1, the peak of cases 3-6 in case 4 near 122.9 kN,
    cases 6-9 equal to case 1 at 320 km/h; case 2 the lowest and the highest in cases 3-5,
    moving to wider spacing as the speed rises.
 5. **Convergence and cross-method agreement.** The case-1 peak against the time step
-   (4e-5, 2e-5, 1e-5 s); a short case (one wheel over a hanging sleeper) in the batch engine
+   (4e-5, 2e-5, 1e-5 s) and the element length (0.5, 0.25, 0.125 m); a short case (one wheel over a hanging sleeper) in the batch engine
    against the single-instance reference integrator (:func:`tmem.reference.run_reference`).
 """
 
@@ -249,10 +249,17 @@ def convergence_checks() -> list[Check]:
     scs = [load_scenario(bundled_path("paper_4_2_case1.toml"), [*_SHORT, f"numerics.dt_s={dt}"])[0]
            for dt in dts]
     p = [float(np.max(r.max_contact_force)) for r in run_batch(scs, record=False)]
-    return [Check(5, f"case 1 peak, dt {dts[0]:g} -> {dts[1]:g} s: change",
-                  100.0 * abs(p[0] / p[1] - 1.0), 0.0, 0.0, 0.5, "%", "below 0.5 %"),
-            Check(5, f"case 1 peak, dt {dts[1]:g} -> {dts[2]:g} s: change",
-                  100.0 * abs(p[1] / p[2] - 1.0), 0.0, 0.0, 0.5, "%", "below 0.5 %")]
+    hs = (0.5, 0.25, 0.125)
+    scs = [load_scenario(bundled_path("paper_4_2_case1.toml"),
+                         [*_SHORT, "numerics.dt_s=2e-5", f"numerics.element_length_m={h}"])[0]
+           for h in hs]
+    q = [float(np.max(r.max_contact_force)) for r in run_batch(scs, record=False)]
+    return [Check(5, f"case 1 peak, dt {dts[k]:g} -> {dts[k + 1]:g} s: change",
+                  100.0 * abs(p[k] / p[k + 1] - 1.0), 0.0, 0.0, 0.5, "%", "below 0.5 %")
+            for k in range(2)] + [
+            Check(5, f"case 1 peak, element {hs[k]:g} -> {hs[k + 1]:g} m: change",
+                  100.0 * abs(q[k] / q[k + 1] - 1.0), 0.0, 0.0, 0.5, "%", "below 0.5 %")
+            for k in range(2)]
 
 
 def reference_checks() -> list[Check]:
@@ -285,7 +292,7 @@ RUNGS: dict[int, tuple[str, Callable[[], list[Check]]]] = {
     2: ("static: exact solution, equilibrium", static_checks),
     3: ("Sheng et al. (section 4.1): periodic steady state", sheng_checks),
     4: ("source paper section 4.2: cases 1-9", paper_checks),
-    5: ("convergence in dt; batch vs reference", lambda: convergence_checks() + reference_checks()),
+    5: ("convergence in dt and element length; batch vs reference", lambda: convergence_checks() + reference_checks()),
 }
 
 
