@@ -44,12 +44,22 @@ def _rerun_enabled():
 
 @pytest.fixture(scope="module")
 def case1(tmp_path_factory, _rerun_enabled):
-    """The coarse case 1 simulated once, and its recording (default options)."""
+    """The coarse case 1 simulated once with frames at the recording's default 3-D
+    decimation (as the CLI runs it), and its recording (default options)."""
     from tmem.simulate import run
 
     model, _ = load_scenario(CASE1, COARSE)
-    result = run(model)
+    result = run(model, frame_every=rec_mod.frame_every_for(model))
     path = tmp_path_factory.mktemp("rec") / "case1.rrd"
+    rec_mod.write_recording(result, path)
+    return result, path
+
+
+@pytest.fixture(scope="module")
+def case1_no_frames(case1, tmp_path_factory):
+    """The same result without frames, and its recording (the fallback drawing)."""
+    result = dataclasses.replace(case1[0], frames=None)
+    path = tmp_path_factory.mktemp("rec") / "case1_no_frames.rrd"
     rec_mod.write_recording(result, path)
     return result, path
 
@@ -97,6 +107,17 @@ def _static(path: Path, entity: str, column: str):
     return chunks[0].to_record_batch().column(column).to_pylist()[0]
 
 
+def _scale(path: Path, entity: str = "/world/rail") -> float:
+    """The exaggeration factor stated in the rail's label ("rail, ... x{scale} ...")."""
+    label = _static(path, entity, "LineStrips3D:labels")[0]
+    return float(label.split(" x", 1)[1].split()[0])
+
+
+# Rerun stores positions as float32: a drawn coordinate is the exact one to within half an
+# ulp of float32, a relative 2^-24; compare with twice that.
+F32 = 2.0 ** -23
+
+
 # ------------------------------------------------------------------------------ tests
 def test_cli_run_recording_holds_the_simulated_contact_forces(tmp_path, monkeypatch):
     """`tmem run --rerun` writes a file whose contact-force series is bit for bit the
@@ -117,37 +138,137 @@ def test_cli_run_recording_holds_the_simulated_contact_forces(tmp_path, monkeypa
     assert np.array_equal(force, expected)
     assert np.allclose(t, ts.column("t_s").to_numpy(), rtol=0, atol=1e-9)  # ns resolution
     assert np.array_equal(pos, np.round(ts.column("position_m").to_numpy() * 1e3).astype(np.int64))
-    # the 3-D frames are decimated, the series are not
+    # the 3-D frames are decimated, the series are not; the run kept frames for them
     _, _, strips = _temporal(rrd, "/world/rail", "LineStrips3D:strips")
     assert len(strips) == math.ceil(len(t) / 20)
+    assert "nodal deflection" in _static(rrd, "/world/rail", "LineStrips3D:labels")[0]
+    _, _, body = _series(rrd, "/series/body_bounce_m")
+    assert np.array_equal(body[:, 0], ts.column("car_body_displacement_m").to_numpy())
 
 
 def test_recording_series_equal_the_result(case1):
-    """Every recorded channel of RunResult is in the file unchanged (float64); a void
-    sleeper outside the truncated segment (NaN) would show its far-field rest value (0)."""
+    """Every recorded channel of RunResult is in the file unchanged (float64): the wheel
+    channels, the car body and bogie DOFs (recorded by the engine, not reconstructed), the
+    void sleeper and the ballast mass under it; a sleeper or ballast mass outside the
+    truncated segment (NaN) would show its far-field rest value (0)."""
     result, path = case1
+    q = result.vehicle_upper
     for entity, values in [("/series/contact_force_N", result.contact_force),
                            ("/series/rail_deflection_m", result.rail_deflection),
-                           ("/series/wheel_displacement_m", result.wheel_displacement)]:
+                           ("/series/wheel_displacement_m", result.wheel_displacement),
+                           ("/series/body_bounce_m", q[:, 0::2]),
+                           ("/series/body_pitch_rad", q[:, 1::2])]:
         _, _, v = _series(path, entity)
-        assert np.array_equal(v, values), entity
-    _, _, ys = _series(path, "/series/void_sleeper_displacement_m")
-    raw = result.void_sleeper_displacement
-    assert np.array_equal(ys, np.where(np.isnan(raw), 0.0, raw))
+        assert v.shape == values.shape and np.array_equal(v, values), entity
+    assert np.ptp(q[:, 0]) > 0  # the car body moves
+    for entity, raw in [("/series/void_sleeper_displacement_m", result.void_sleeper_displacement),
+                        ("/series/void_ballast_displacement_m", result.void_ballast_displacement)]:
+        _, _, v = _series(path, entity)
+        assert np.all(np.isfinite(raw)) or np.any(np.isnan(raw))  # NaN only outside
+        assert np.array_equal(v, np.where(np.isnan(raw), 0.0, raw)), entity
     names = _static(path, "/series/contact_force_N", "SeriesLines:names")
     assert names == ["wheel 1", "wheel 2", "wheel 3", "wheel 4"]
+    assert _static(path, "/series/body_bounce_m", "SeriesLines:names") == [
+        "car body", "front bogie", "rear bogie"]
+    assert _static(path, "/series/void_ballast_displacement_m", "SeriesLines:names") == [
+        "ballast under sleeper 0"]
 
 
-def test_void_sleepers_are_marked(case1):
-    """Case 1's void (sleeper 0, support fully lost) is drawn apart from the supported
-    sleepers, moving with its recorded displacement and coloured 'hanging' throughout; the
-    ballast under it is marked as a void."""
+def test_rail_line_is_the_computed_nodal_deflection(case1):
+    """The 3-D rail at every frame passes through the engine's rail nodes: x = position +
+    node_r, z = -scale x nodal deflection (frames.rail_deflection), to float32 round-off;
+    the 3-D frames are the engine's frames."""
     result, path = case1
+    fr = result.frames
+    t, pos_mm, strips = _temporal(path, "/world/rail", "LineStrips3D:strips")
+    assert np.allclose(t, result.t[fr.rows], rtol=0, atol=1e-9)
+    strips = np.array(strips)  # (frames, 1 strip, n_nodes, 3)
+    assert strips.shape == (len(fr.rows), 1, len(fr.node_r), 3)
+    s = _scale(path)
+    x = result.position[fr.rows][:, None] + fr.node_r[None, :]
+    z = -s * fr.rail_deflection
+    assert np.allclose(strips[:, 0, :, 0], x, rtol=F32, atol=0)
+    assert np.allclose(strips[:, 0, :, 2], z, rtol=F32, atol=0)
+    assert np.max(np.abs(z)) > 0.05  # drawn exaggerated, not flat
+
+
+def test_sleepers_and_ballast_move_with_the_frames(case1):
+    """One box per sleeper the segment passes over: inside the segment at its frame
+    displacement (scaled), outside at rest; the void sleeper 0 is 'hanging' throughout
+    (support fully lost), every other sleeper 'supported'. The ballast boxes move with the
+    ballast masses of the frames; the one under the void is marked."""
+    result, path = case1
+    fr, ls = result.frames, result.scenario.track.sleeper_spacing
+    s = _scale(path)
+    _, _, centers = _temporal(path, "/world/sleepers", "Boxes3D:centers")
+    _, _, colors = _temporal(path, "/world/sleepers", "Boxes3D:colors")
+    _, _, labels = _temporal(path, "/world/sleepers", "Boxes3D:labels")
+    _, _, ballast = _temporal(path, "/world/ballast", "Boxes3D:centers")
+    centers, colors, ballast = np.array(centers), np.array(colors), np.array(ballast)
+    nf, ns, _ = centers.shape
+    assert nf == len(fr.rows) and ballast.shape == centers.shape
+    idx = np.round(centers[0, :, 0] / ls).astype(int)
+    assert np.array_equal(idx, np.arange(idx[0], idx[0] + ns))  # consecutive sleepers
+    assert np.allclose(centers[:, :, 0], idx * ls, rtol=F32, atol=0)
+    # drawn heights at zero displacement (the far field of this weightless track; gap 0)
+    z_rest = rec_mod._SLEEPER_TOP - rec_mod._SLEEPER_HALF[2]
+    zb_rest = z_rest - rec_mod._SLEEPER_HALF[2] - rec_mod._BALLAST_HALF[2]
+    drawn = np.full((nf, ns), np.nan)
+    drawn_b = np.full((nf, ns), np.nan)
+    used = np.isfinite(fr.sleeper_displacement)  # unused slots hold NaN (index -1)
+    for k in range(nf):
+        col = fr.sleeper_index[k, used[k]] - idx[0]
+        drawn[k, col] = fr.sleeper_displacement[k, used[k]]
+        drawn_b[k, col] = fr.ballast_displacement[k, used[k]]
+    inside = np.isfinite(drawn)
+    assert inside.sum() > 0.5 * inside.size and not inside.all()
+    z = np.where(inside, z_rest - s * np.nan_to_num(drawn), z_rest)
+    zb = np.where(inside, zb_rest - s * np.nan_to_num(drawn_b), zb_rest)
+    assert np.allclose(centers[:, :, 2], z, rtol=F32, atol=F32)
+    assert np.allclose(ballast[:, :, 2], zb, rtol=F32, atol=F32)
+    void = int(np.nonzero(idx == 0)[0][0])
+    assert np.ptp(centers[:, void, 2]) > 0.01  # the hanging sleeper visibly moves
+    hanging = rec_mod._pack_rgba(rec_mod.SUPPORT_COLORS["hanging"])
+    supported = rec_mod._pack_rgba(rec_mod.SUPPORT_COLORS["supported"])
+    assert set(colors[:, void]) == {hanging}
+    assert set(np.delete(colors, void, axis=1).ravel()) == {supported}
+    assert {row[void] for row in labels} == {"sleeper 0: hanging"}
+    ballast_labels = _static(path, "/world/ballast", "Boxes3D:labels")
+    assert ballast_labels[void].startswith("void under sleeper 0")
+    half = _static(path, "/world/sleepers", "Boxes3D:half_sizes")  # one, for every box
+    assert np.allclose(half, [rec_mod._SLEEPER_HALF], rtol=F32, atol=0)
+
+
+def test_bodies_move_with_the_recorded_upper_dofs(case1):
+    """The car body and bogie boxes bounce with vehicle_upper (scaled) and pitch by
+    atan(scale x angle) about the lateral axis."""
+    result, path = case1
+    s, f = _scale(path), result.frames.rows
+    _, _, centers = _temporal(path, "/world/vehicle/bodies", "Boxes3D:centers")
+    _, _, quats = _temporal(path, "/world/vehicle/bodies", "Boxes3D:quaternions")
+    centers, quats = np.array(centers), np.array(quats)  # (frames, 3 bodies, 3 or 4)
+    q = result.vehicle_upper[f]
+    assert np.allclose(centers[:, :, 2] - centers[:1, :, 2], -s * (q[:, 0::2] - q[:1, 0::2]),
+                       rtol=0, atol=1e-6)
+    assert np.allclose(2 * np.arctan2(quats[..., 1], quats[..., 3]),
+                       np.arctan(s * q[:, 1::2]), rtol=0, atol=1e-6)
+    assert _static(path, "/world/vehicle/bodies", "Boxes3D:labels") == [
+        "car body", "front bogie", "rear bogie"]
+
+
+def test_without_frames_falls_back_to_a_fitted_rail_and_sleepers_at_rest(case1_no_frames):
+    """A result without frames: the rail is the fitted line (said in its label), supported
+    sleepers are static at rest and apart from the void sleeper, which moves with its
+    recorded displacement, coloured 'hanging' throughout; the ballast under it is marked."""
+    result, path = case1_no_frames
     ls = result.scenario.track.sleeper_spacing
+    assert "fitted" in _static(path, "/world/rail", "LineStrips3D:labels")[0]
+    assert "no frames" in _static(path, "/about", "TextDocument:text")[0]
     supported = np.array(_static(path, "/world/sleepers", "Boxes3D:centers"))
     assert not np.any(np.isclose(supported[:, 0], 0.0, atol=1e-4))
     assert np.any(np.isclose(supported[:, 0], ls, atol=1e-4))
     assert np.any(np.isclose(supported[:, 0], -ls, atol=1e-4))
+    assert all(ch.is_static for ch in _chunks(path, "/world/sleepers"))
     _, _, centers = _temporal(path, "/world/void_sleepers", "Boxes3D:centers")
     _, _, colors = _temporal(path, "/world/void_sleepers", "Boxes3D:colors")
     _, _, labels = _temporal(path, "/world/void_sleepers", "Boxes3D:labels")
@@ -161,20 +282,30 @@ def test_void_sleepers_are_marked(case1):
     ballast_labels = _static(path, "/world/ballast", "Boxes3D:labels")
     void_label = [lab for x, lab in zip(ballast_x, ballast_labels) if abs(x) < 1e-4]
     assert void_label and void_label[0].startswith("void under sleeper 0")
+    _, _, body = _series(path, "/series/body_bounce_m")
+    assert np.array_equal(body, result.vehicle_upper[:, 0::2])  # the series need no frames
 
 
 def test_static_parts_are_static(case1):
-    """Track geometry that does not move is logged once, as static data (no timeline);
-    the moving parts and the series are temporal on both timelines."""
+    """What does not move is logged once, as static data (no timeline): the rail at rest,
+    the text, and the fixed appearance of the moving parts (half sizes, fixed colours and
+    labels); their positions and the series are temporal on both timelines."""
     _, path = case1
-    for entity in ("/world/rail_undeformed", "/world/sleepers", "/world/ballast", "/about"):
+    for entity in ("/world/rail_undeformed", "/about"):
         chunks = _chunks(path, entity)
         assert chunks and all(ch.is_static for ch in chunks), entity
         assert sum(ch.num_rows for ch in chunks) == 1, entity
-    for entity in ("/world/rail", "/world/void_sleepers", "/world/vehicle/wheels",
-                   "/world/vehicle/bodies", "/series/contact_force_N"):
-        temporal = [ch for ch in _chunks(path, entity) if not ch.is_static]
-        assert temporal, entity
+    for entity, moving in [("/world/rail", "LineStrips3D:strips"),
+                           ("/world/sleepers", "Boxes3D:centers"),
+                           ("/world/ballast", "Boxes3D:centers"),
+                           ("/world/vehicle/wheels", "Boxes3D:centers"),
+                           ("/world/vehicle/bodies", "Boxes3D:centers"),
+                           ("/series/contact_force_N", "Scalars:scalars")]:
+        chunks = _chunks(path, entity)
+        static = [ch for ch in chunks if ch.is_static]
+        temporal = [ch for ch in chunks if not ch.is_static]
+        assert temporal and len(static) == 1 and static[0].num_rows == 1, entity
+        assert moving not in static[0].to_record_batch().schema.names, entity
         assert all(set(ch.timeline_names) == {"time", "position_mm"} for ch in temporal), entity
 
 
@@ -189,62 +320,49 @@ def test_drawn_rail_passes_through_the_deflection_under_each_wheel(case1):
     assert np.max(np.abs(far)) < 1e-3 * np.max(result.rail_deflection)
 
 
-def test_body_motion_matches_the_suspension_frequency_response(case1):
-    """The car body and bogie motion reconstructed from wheel displacements
-    w_j = w0 + W sin(omega t - phi_j) tends to the steady state of the suspension rows of
-    Eq. 2a, (K_qq - omega^2 M + i omega C_qq) Q = -(K_qw + i omega C_qw) W_hat."""
-    from tmem.vehicle import vehicle_system
-
-    result, _ = case1
-    veh = vehicle_system(result.scenario.vehicle)
-    h, n, f_hz, amp, w0 = 1e-3, 15001, 3.0, 1e-3, 8e-4
-    om = 2 * np.pi * f_hz
-    t = np.arange(n) * h
-    phi = om * veh.wheel_offsets / result.scenario.speed
-    w = w0 + amp * np.sin(om * t[:, None] - phi[None, :])
-    syn = dataclasses.replace(result, t=t, position=np.zeros(n), wheel_displacement=w,
-                              contact_force=np.zeros((n, 4)), rail_deflection=np.zeros((n, 4)),
-                              void_sleeper_displacement=np.zeros((n, 0)))
-    q = rec_mod.body_motion(syn)
-    nq = veh.n_upper
-    M, K, C = np.diag(veh.mass[:nq]), veh.K, veh.C
-    Q = np.linalg.solve(K[:nq, :nq] - om ** 2 * M + 1j * om * C[:nq, :nq],
-                        -(K[:nq, nq:] + 1j * om * C[:nq, nq:]) @ (amp * np.exp(-1j * phi)))
-    steady = (veh.static_upper(np.full(4, w0))[None, :]
-              + np.imag(Q[None, :] * np.exp(1j * om * t[:, None])))
-    last = t > t[-1] - 1.0
-    err = np.max(np.abs(q[last] - steady[last]), axis=0)
-    assert np.all(err <= 1e-3 * np.abs(Q) + 1e-12), (err, np.abs(Q))
-
-
-def test_support_state_gap_closed_when_displacement_exceeds_the_gap(case1):
+def test_support_state_gap_closed_when_compression_exceeds_the_gap(case1):
     """A void with a gap and some support left is 'gap closed' exactly while its sleeper
-    has moved down by more than the gap; a fully lost support stays 'hanging'."""
+    has moved down relative to its ballast mass by more than the gap (the engine's support
+    law); a fully lost support stays 'hanging'."""
     from tmem.model import Void
 
     result, _ = case1
     sc = dataclasses.replace(result.scenario, voids=(Void(0, loss=0.5, gap=2e-4),
                                                      Void(3, loss=1.0, gap=0.0)))
-    ys = np.array([[np.nan, np.nan], [1e-4, 1e-4], [3e-4, 3e-4], [1e-4, 5e-4]])
-    syn = dataclasses.replace(result, scenario=sc, void_sleeper_displacement=ys)
-    shown, closed = rec_mod.support_states(syn)
-    assert np.array_equal(closed, [[0, 0], [0, 0], [1, 0], [0, 0]])
-    assert np.array_equal(shown[0], [0.0, 0.0])
+    ys = np.array([[np.nan, np.nan], [1e-4, 1e-4], [3e-4, 3e-4], [1e-4, 5e-4], [3e-4, 3e-4]])
+    yb = np.array([[np.nan, np.nan], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [2e-4, 0.0]])
+    syn = dataclasses.replace(result, scenario=sc, void_sleeper_displacement=ys,
+                              void_ballast_displacement=yb)
+    shown, shown_b, closed = rec_mod.support_states(syn)
+    assert np.array_equal(closed, [[0, 0], [0, 0], [1, 0], [0, 0], [0, 0]])
+    assert np.array_equal(shown[0], [0.0, 0.0]) and np.array_equal(shown_b[0], [0.0, 0.0])
 
 
 def test_several_results_are_separate_trees(case1, tmp_path):
     """write_recording with several results (what `tmem sweep` calls) keeps each under
     its own root, with its own series and geometry."""
     result, _ = case1
+    every = 10 * int(result.frames.rows[1])  # a multiple of the frames' decimation
     path = rec_mod.write_recording([result, result], tmp_path / "two.rrd",
-                                   names=["case_1", "case_3"], every=100)
+                                   names=["case_1", "case_3"], every=every)
     ents = _entities(path)
     for root in ("/case_1", "/case_3"):
         assert f"{root}/series/contact_force_N" in ents
-        assert f"{root}/world/void_sleepers" in ents
+        assert f"{root}/world/sleepers" in ents
         _, _, v = _series(path, f"{root}/series/contact_force_N")
         assert np.array_equal(v, result.contact_force)
+        _, _, strips = _temporal(path, f"{root}/world/rail", "LineStrips3D:strips")
+        assert len(strips) == math.ceil(len(result.t) / every)
     assert not any(e.startswith("/series") for e in ents)
+
+
+def test_every_must_be_a_multiple_of_the_frames(case1, tmp_path):
+    """3-D frames between the engine's frames do not exist: such an ``every`` is refused
+    before anything is written."""
+    result, _ = case1
+    with pytest.raises(ValueError, match="multiple"):
+        rec_mod.write_recording(result, tmp_path / "bad.rrd", every=int(result.frames.rows[1]) + 1)
+    assert not (tmp_path / "bad.rrd").exists()
 
 
 def test_rerun_off_is_refused_loudly(case1, tmp_path, monkeypatch):
@@ -283,6 +401,10 @@ def test_montecarlo_records_the_most_severe_samples(tmp_path):
     for i in worst:
         _, _, force = _series(rrd, f"/sample_{i}/series/contact_force_N")
         assert force.max() == fmax[ids == i][0]
+        assert "nodal deflection" in _static(rrd, f"/sample_{i}/world/rail",
+                                             "LineStrips3D:labels")[0]
+        _, _, strips = _temporal(rrd, f"/sample_{i}/world/rail", "LineStrips3D:strips")
+        assert len(strips) == math.ceil(len(force) / 50)
     from rerun.chunk import RrdReader
 
     rows = []

@@ -129,6 +129,12 @@ def run(
     from .outputs import write_run
     from .simulate import run as simulate_run
 
+    frame_every = 0  # a recording draws the engine's frames: one per 3-D frame
+    if rerun_file is not None:
+        from .recording import frame_every_for
+
+        frame_every = frame_every_for(model, rerun_every)
+
     def record(result) -> None:
         if rerun_file is not None:
             from .recording import write_recording
@@ -137,12 +143,12 @@ def run(
 
     if json_out:
         with _stdout_to_stderr():
-            result = simulate_run(model)
+            result = simulate_run(model, frame_every=frame_every)
             summary = write_run(result, out, resolved)
             record(result)
         typer.echo(json.dumps(summary))
     else:
-        result = simulate_run(model)
+        result = simulate_run(model, frame_every=frame_every)
         summary = write_run(result, out, resolved)
         record(result)
         _print_summary(model.name, resolved, summary, out)

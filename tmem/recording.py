@@ -1,9 +1,20 @@
-"""Rerun (``.rrd``) recordings of runs: time series and track geometry for inspection.
+"""Rerun (``.rrd``) recordings of runs: time series and the moving track and vehicle.
 
 ``write_recording(results, path)`` writes one or several ``RunResult`` (each its own entity
 tree) into one file with a default layout: the 3-D track and vehicle beside the contact-force
 and deflection plots. ``record_worst_samples`` re-runs the most severe Monte Carlo samples
 with recording on and adds the DAF distribution of the ensemble.
+
+Recorded and derived. Every series is a channel of ``RunResult`` unchanged (float64, every
+recorded step). The 3-D view draws the engine's frames (``RunResult.frames``, kept by
+``run(..., frame_every=k)``): the rail's nodal deflections, every sleeper and ballast mass
+of the truncated segment. Whoever records asks the run for frames at the 3-D decimation
+(``frame_every_for(scenario, every)``; the CLI does), so each 3-D frame is an engine frame.
+Derived here, for display only: the vertical exaggeration, the drawn shapes, the support
+state colours, the body boxes' rest heights, and the far-field rest value where the engine
+does not simulate a sleeper or ballast mass (outside the truncated segment). A result
+without frames falls back to a rail line fitted to the deflection under the wheels and to
+sleepers at rest (only the void sleepers move), labelled so.
 
 Timelines (both on every temporal row):
 
@@ -16,29 +27,35 @@ Timelines (both on every temporal row):
 Entities under each result's root ``R`` (``""`` for a single result, ``/case_k`` or the
 given names otherwise). Units are in the names; downward displacement is positive.
 
-``R/series/contact_force_N`` (n_wheels columns)
-    The wheel-rail contact forces, exactly as simulated (float64, every recorded step).
-``R/series/rail_deflection_m``, ``R/series/wheel_displacement_m`` (n_wheels)
-``R/series/void_sleeper_displacement_m`` (n_voids)
-    Sleeper of each void. Outside the truncated segment the engine does not simulate the
-    sleeper (NaN in ``RunResult``); the recording shows its far-field rest value there.
-``R/series/body_bounce_m``, ``R/series/body_pitch_rad`` (ten_dof: car, front bogie, rear bogie)
-    Reconstructed, not recorded by the engine: the upper vehicle DOFs follow from the
-    recorded wheel displacements through the linear suspension (Eq. 2a, rows of the upper
-    DOFs: ``M q'' + C_qq q' + K_qq q = f_g - K_qw w - C_qw w'``), integrated here by
-    Newmark's average-acceleration rule from the static state at the start of recording.
+``R/series/contact_force_N``, ``rail_deflection_m``, ``wheel_displacement_m`` (n_wheels)
+``R/series/void_sleeper_displacement_m``, ``void_ballast_displacement_m`` (n_voids)
+    The sleeper of each void and the ballast mass under it (ballast: ballasted tracks
+    only). Outside the truncated segment the engine does not simulate them (NaN in
+    ``RunResult``); the recording shows their far-field rest value there.
+``R/series/body_bounce_m``, ``R/series/body_pitch_rad``
+    ``RunResult.vehicle_upper`` (``tmem.vehicle.UPPER_COLUMNS``): ten_dof car body, front
+    and rear bogie bounce [m] and pitch [rad, nose-down positive]; a wheel with a sprung
+    mass: its bounce. Absolute displacements, the static suspension compression included.
 ``R/world/...`` (x along the track, y lateral, z up; vertical displacements exaggerated
 by ``scale``, stated in the labels and the view name)
-    ``rail_undeformed`` (static), ``rail``: the rail over the truncated (moving) segment.
-    The engine gives the rail deflection under the wheels only; the line drawn is a
-    superposition of Winkler influence lines (beam on an equivalent elastic foundation),
-    one per wheel, fitted to match the recorded deflection under every wheel exactly.
-    ``sleepers`` (static): the supported sleepers; ``ballast`` (static): ballast masses
-    (not animated: their displacement is not recorded); ``void_sleepers``: the voided
-    sleepers, moving with their recorded displacement and coloured by support state
-    (``SUPPORT_COLORS``); ``vehicle/wheels``, ``vehicle/bodies`` (car body and bogies,
-    bouncing and pitching with the reconstructed motion, relative to the static state).
-``R/about`` (static text): what is shown, the scale, the approximations.
+    ``rail_undeformed`` (static); ``rail``: a line strip through the rail nodes of the
+    truncated (moving) segment, at ``x = position + node_r``, ``z = -scale * deflection``.
+    ``sleepers``: one box per sleeper the segment passes over while recording, at its
+    displacement in the frame (far-field rest value outside the segment), coloured by
+    support state (``SUPPORT_COLORS``; gap closed: support compression ``y_s - y_b``
+    beyond the gap and some support left, the engine's support law, ``tmem.track``).
+    ``ballast`` (ballasted tracks): the ballast mass under every sleeper, moving with its
+    displacement; under a void darker and lowered by the gap (same exaggeration).
+    ``vehicle/wheels``: recorded displacement. ``vehicle/bodies``: car body and bogies (or
+    the sprung mass) bouncing and pitching with ``vehicle_upper`` less the static suspension
+    compression (``static_upper`` at zero wheel displacement), so that at static equilibrium
+    they sit on their wheels as drawn; pitch drawn as ``atan(scale * angle)``.
+    Without frames: ``rail`` is a superposition of Winkler influence lines, one per wheel,
+    fitted to the recorded deflection under every wheel; ``sleepers`` and ``ballast`` are
+    static, at rest; ``void_sleepers`` move with their recorded displacement.
+    Appearance that does not change (half sizes, fill mode, fixed colours and labels) is
+    logged once as static; positions and support states per frame.
+``R/about`` (static text): what is shown, the scale, what is recorded and what derived.
 
 With several results the default layout has one tab per result. ``RERUN=off`` in the
 environment disables the Rerun SDK (it would silently write nothing): ``write_recording``
@@ -57,18 +74,20 @@ from pathlib import Path
 
 import numpy as np
 
+from .model import Scenario
 from .results import RunResult
 
 __all__ = ["write_recording", "record_worst_samples", "EnsembleDAF", "RecordingError",
-           "check_enabled", "body_motion", "SUPPORT_COLORS", "MAX_AUTO_FRAMES"]
+           "check_enabled", "frame_every_for", "SUPPORT_COLORS", "MAX_AUTO_FRAMES"]
 
 MAX_AUTO_FRAMES = 1000  # 3-D frames when ``every`` is not given
-RAIL_POINT_SPACING = 0.2  # [m] between the points of the drawn rail line
+RAIL_POINT_SPACING = 0.2  # [m] between the points of the fitted rail line (no frames)
 SUPPORT_COLORS = {  # RGBA of a sleeper box by support state
     "supported": (150, 150, 150, 255),
     "hanging": (230, 80, 40, 255),  # void, support not engaged
-    "gap closed": (60, 140, 230, 255),  # void, displacement beyond its gap, support (1-loss) > 0
+    "gap closed": (60, 140, 230, 255),  # void, compression beyond its gap, support (1-loss) > 0
 }
+_STATES = ("supported", "hanging", "gap closed")
 _BALLAST = (140, 105, 70, 255)
 _BALLAST_VOID = (90, 60, 40, 255)
 _RAIL = (220, 220, 230, 255)
@@ -84,6 +103,7 @@ _WHEEL_RADIUS = 0.46
 _WHEEL_HALF_WIDTH = 0.07
 _BOGIE_HALF = (0.40, 0.35, 0.15)  # half length beyond the wheelbase, lateral, vertical
 _CAR_HALF = (3.50, 0.60, 1.00)  # half length beyond the bogie centres, lateral, vertical
+_SPRUNG_HALF = (0.60, 0.45, 0.30)  # the sprung mass above a single wheel
 
 
 class RecordingError(Exception):
@@ -121,46 +141,29 @@ def display_available() -> bool:
     return True
 
 
+def _auto_every(n_rec: int) -> int:
+    """Recorded rows per 3-D frame that keep at most ``MAX_AUTO_FRAMES`` frames."""
+    return max(1, math.ceil(n_rec / MAX_AUTO_FRAMES))
+
+
+def frame_every_for(scenario: Scenario, every: int | None = None) -> int:
+    """Recorded rows per 3-D frame of a recording of ``scenario``: ``every`` when given,
+    else ``write_recording``'s default (at most ``MAX_AUTO_FRAMES`` frames). Pass it as
+    ``frame_every`` to the run that feeds the recording: its frames are then the 3-D frames.
+
+    Memory: a frame holds n_nodes + 2 n_slots doubles (case 4: 377; its 965 default frames
+    are 2.9 MB in RunResult, and the whole recording is 9 MB)."""
+    if every is not None:
+        if every < 1:
+            raise ValueError(f"every must be >= 1, got {every}")
+        return int(every)
+    from .instance import build_instance
+    from .simulate import _n_rec
+
+    return _auto_every(_n_rec(build_instance(scenario)))
+
+
 # ------------------------------------------------------------------------------ physics
-def body_motion(result: RunResult) -> np.ndarray | None:
-    """Upper vehicle DOFs ``q`` over the recorded steps, reconstructed from the recorded
-    wheel displacements; shape (n_rec, n_upper) [m, rad] in the DOF order of
-    ``tmem.vehicle`` (ten_dof: y_car, th_car, y_bf, th_bf, y_br, th_br). None when the
-    vehicle has no upper DOFs or nothing was recorded.
-
-    The contact forces act on the wheels only, so given the wheel history ``w(t)`` the upper
-    DOFs obey the linear rows of Eq. 2a, ``M_q q'' + C_qq q' + K_qq q = f_g,q - K_qw w -
-    C_qw w'``, integrated here by Newmark average acceleration with ``w'`` from central
-    differences, from the static state on the first recorded wheel displacements. The error
-    is that of the integrator and of the recording interval, not of a kinematic assumption.
-    """
-    from .vehicle import vehicle_system
-
-    veh = vehicle_system(result.scenario.vehicle)
-    nq, t, w = veh.n_upper, result.t, result.wheel_displacement
-    if nq == 0 or veh.prescribed or len(t) < 2:
-        return None
-    m = veh.mass[:nq]
-    kqq, kqw = veh.K[:nq, :nq], veh.K[:nq, nq:]
-    cqq, cqw = veh.C[:nq, :nq], veh.C[:nq, nq:]
-    wd = np.gradient(w, t, axis=0)
-    f = veh.gravity[:nq] - w @ kqw.T - wd @ cqw.T  # shape (n_rec, nq)
-    h = float(t[1] - t[0])
-    a0, a1 = 4.0 / (h * h), 2.0 / h  # Newmark gamma = 1/2, beta = 1/4
-    keff_inv = np.linalg.inv(kqq + a0 * np.diag(m) + a1 * cqq)
-    q = np.empty((len(t), nq))
-    q[0] = veh.static_upper(w[0])
-    v = np.zeros(nq)
-    acc = (f[0] - cqq @ v - kqq @ q[0]) / m
-    for k in range(1, len(t)):
-        rhs = f[k] + m * (a0 * q[k - 1] + (4.0 / h) * v + acc) + cqq @ (a1 * q[k - 1] + v)
-        q[k] = keff_inv @ rhs
-        acc_new = a0 * (q[k] - q[k - 1]) - (4.0 / h) * v - acc
-        v = v + 0.5 * h * (acc + acc_new)
-        acc = acc_new
-    return q
-
-
 def _foundation_beta(result: RunResult) -> float:
     """Wavenumber beta = (k / 4 EI)^(1/4) [1/m] of the rail on the equivalent continuous
     foundation: pad, ballast and subgrade in series per sleeper bay (or the Winkler k)."""
@@ -180,9 +183,10 @@ def _winkler_shape(beta: float, r: np.ndarray) -> np.ndarray:
 
 
 def rail_line(result: RunResult, r: np.ndarray) -> np.ndarray:
-    """Drawn rail deflection [m] at moving coordinates ``r`` [m], shape (n_rec, len(r)):
-    Winkler influence lines, one per wheel, superposed and fitted to the recorded deflection
-    under every wheel (exact there); the far-field deflection away from the train."""
+    """Fitted rail deflection [m] at moving coordinates ``r`` [m], shape (n_rec, len(r)), for
+    results without frames: Winkler influence lines, one per wheel, superposed and fitted to
+    the recorded deflection under every wheel (exact there); the far-field deflection away
+    from the train."""
     from .track import far_field
     from .vehicle import vehicle_system
 
@@ -196,29 +200,41 @@ def rail_line(result: RunResult, r: np.ndarray) -> np.ndarray:
     return y_far + (result.rail_deflection - y_far) @ p.T
 
 
-def support_states(result: RunResult) -> tuple[np.ndarray, np.ndarray]:
-    """Void sleepers' displacement with NaN (outside the segment) replaced by the far-field
-    rest value [m], shape (n_rec, n_voids), and their support state index into
-    ``("hanging", "gap closed")``: gap closed when the sleeper has moved down by more than
-    its gap and the support keeps some stiffness (loss < 1). The ballast mass under a void
-    is not recorded, so the gap is compared with the sleeper displacement alone."""
+def _gap_closed(ys: np.ndarray, yb: np.ndarray, gap: np.ndarray, can: np.ndarray) -> np.ndarray:
+    """Whether a void's support is engaged: compression ``ys - yb`` [m] beyond the ``gap``
+    [m] and some support left (``can``: loss < 1), the engine's tensionless support law
+    (tmem.track.support_force). Arrays broadcast together."""
+    return (ys - yb > gap) & can
+
+
+def support_states(result: RunResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Void sleepers' and their ballast masses' displacement [m], shape (n_rec, n_voids)
+    each, with NaN (outside the segment; ballast: a track without ballast masses) replaced
+    by the far-field rest value, and their support state index into ``("hanging", "gap
+    closed")``, shape (n_rec, n_voids) int."""
     from .track import far_field
 
     sc = result.scenario
+    far = far_field(sc.track)
     ys = np.array(result.void_sleeper_displacement, dtype=float)
-    ys = np.where(np.isfinite(ys), ys, far_field(sc.track)[1])
+    ys = np.where(np.isfinite(ys), ys, far[1])
+    yb = np.array(result.void_ballast_displacement, dtype=float)
+    yb = np.where(np.isfinite(yb), yb, far[2]) if yb.shape == ys.shape else np.full_like(
+        ys, far[2])
     gap = np.array([v.gap for v in sc.voids], dtype=float)
     can = np.array([v.loss < 1.0 for v in sc.voids], dtype=bool)
-    closed = (ys > gap[None, :]) & can[None, :]
-    return ys, closed.astype(np.int64)
+    return ys, yb, _gap_closed(ys, yb, gap[None, :], can[None, :]).astype(np.int64)
 
 
 def _auto_scale(result: RunResult) -> float:
     """A round exaggeration factor (1, 2 or 5 times a power of ten) that draws the
-    largest recorded displacement about 0.25 m tall."""
+    largest recorded track or wheel displacement about 0.25 m tall."""
+    arrays = [result.rail_deflection, result.wheel_displacement,
+              result.void_sleeper_displacement]
+    if result.frames is not None:
+        arrays += [result.frames.rail_deflection, result.frames.sleeper_displacement]
     peak = 0.0
-    for arr in (result.rail_deflection, result.wheel_displacement,
-                result.void_sleeper_displacement):
+    for arr in arrays:
         finite = np.abs(arr[np.isfinite(arr)])  # a diverged run holds NaN and inf
         if finite.size:
             peak = max(peak, float(finite.max()))
@@ -243,6 +259,17 @@ def _pack_rgba(c) -> int:
     return (r << 24) | (g << 16) | (b << 8) | a
 
 
+def _upper_names(kind: str, n_upper: int) -> tuple[list[int], list[int], list[str]]:
+    """Columns of ``vehicle_upper`` that are bounce [m] and pitch [rad], and the body name
+    of every column (``car_body_pitch_rad`` -> ``car body``)."""
+    from .vehicle import UPPER_COLUMNS
+
+    cols = UPPER_COLUMNS[kind][:n_upper]
+    bounce = [k for k, c in enumerate(cols) if c.endswith("_displacement_m")]
+    pitch = [k for k, c in enumerate(cols) if c.endswith("_pitch_rad")]
+    return bounce, pitch, [c.rsplit("_", 2)[0].replace("_", " ") for c in cols]
+
+
 class _Tree:
     """Logs one RunResult under the entity root ``root``."""
 
@@ -252,9 +279,23 @@ class _Tree:
         self.rr, self.rec, self.res, self.root = rr, None, result, root.rstrip("/")
         sc = result.scenario
         self.n = len(result.t)
-        self.every = every or max(1, math.ceil(self.n / MAX_AUTO_FRAMES))
         self.scale = float(scale) if scale else _auto_scale(result)
-        self.frames = np.arange(0, self.n, self.every) if self.n else np.arange(0)
+        fr = result.frames
+        self.fr = fr if fr is not None and self.n and len(fr.rows) else None
+        if self.fr is None:
+            self.every = every or _auto_every(self.n)
+            self.frames = np.arange(0, self.n, self.every) if self.n else np.arange(0)
+        else:  # the 3-D frames are (a subset of) the engine's frames
+            rows = np.asarray(self.fr.rows)
+            step = int(rows[1] - rows[0]) if len(rows) > 1 else self.n
+            self.every = every or step
+            self.frames = np.arange(0, self.n, self.every)
+            self.sel = np.minimum(np.searchsorted(rows, self.frames), len(rows) - 1)
+            if not np.array_equal(rows[self.sel], self.frames):
+                raise ValueError(
+                    f"every = {every}: the result holds frames every {step} recorded rows, so "
+                    f"every must be a multiple of {step} (or None); run with frame_every = "
+                    "frame_every_for(scenario, every)")
         from .rail import make_mesh
         from .vehicle import vehicle_system
 
@@ -262,7 +303,8 @@ class _Tree:
         num = sc.numerics
         self.mesh = make_mesh(num.element_length, self.veh.wheel_offsets, num.length_ahead,
                               num.length_behind)
-        self.q = body_motion(result)
+        q = np.asarray(result.vehicle_upper, dtype=float)
+        self.q = q if q.ndim == 2 and q.shape[1] and q.shape[0] == self.n else None
 
     def path(self, p: str) -> str:
         return f"{self.root}/{p}"
@@ -291,20 +333,26 @@ class _Tree:
         self.series("rail_deflection_m", res.rail_deflection, wheels)
         self.series("wheel_displacement_m", res.wheel_displacement, wheels)
         if sc.voids:
-            ys, _ = support_states(res)
+            ys, yb, _ = support_states(res)
             self.series("void_sleeper_displacement_m", ys,
                         [f"sleeper {v.sleeper} (gap {v.gap * 1e3:.2f} mm, loss {v.loss:.2f})"
                          for v in sc.voids])
-        if self.q is not None and sc.vehicle.kind == "ten_dof":
-            names = ["car body", "front bogie", "rear bogie"]
-            self.series("body_bounce_m", self.q[:, 0::2], [f"{n} (reconstructed)" for n in names])
-            self.series("body_pitch_rad", self.q[:, 1::2],
-                        [f"{n} (reconstructed, nose-down +)" for n in names])
-        elif self.q is not None:
-            self.series("body_bounce_m", self.q, ["sprung mass (reconstructed)"])
+            if sc.track.has_ballast_mass:
+                self.series("void_ballast_displacement_m", yb,
+                            [f"ballast under sleeper {v.sleeper}" for v in sc.voids])
+        if self.q is not None:
+            bounce, pitch, names = _upper_names(sc.vehicle.kind, self.q.shape[1])
+            self.series("body_bounce_m", self.q[:, bounce], [names[k] for k in bounce])
+            self.series("body_pitch_rad", self.q[:, pitch],
+                        [f"{names[k]} (nose-down +)" for k in pitch])
         self.static_world()
         if self.n:
-            self.frames_world()
+            self.rail_world()
+            if self.fr is not None:
+                self.track_frames_world()
+            else:
+                self.void_sleepers_world()
+            self.vehicle_world()
         self.about()
 
     # --- static geometry
@@ -316,8 +364,27 @@ class _Tree:
         x1 = float(res.position.max()) + self.mesh.r_front if self.n else 0.0
         return np.arange(math.ceil(x0 / ls), math.floor(x1 / ls) + 1)
 
+    def ballast_rest(self, idx: np.ndarray) -> tuple[np.ndarray, list, list[str]]:
+        """Drawn centre height [m] of the ballast box under each sleeper ``idx`` at zero
+        displacement (under a void lowered by its gap, to the same exaggeration as the
+        displacements), and its colour and label."""
+        voids = {v.sleeper: v for v in self.res.scenario.voids}
+        zc = np.full(len(idx), _SLEEPER_TOP - 2 * _SLEEPER_HALF[2] - _BALLAST_HALF[2])
+        colors, labels = [], []
+        for k, i in enumerate(idx):
+            v = voids.get(int(i))
+            if v is None:
+                colors.append(_BALLAST)
+                labels.append("")
+            else:
+                zc[k] -= self.scale * v.gap
+                colors.append(_BALLAST_VOID)
+                labels.append(f"void under sleeper {i}: gap {v.gap * 1e3:.2f} mm, "
+                              f"support loss {v.loss * 100:.0f} %")
+        return zc, colors, labels
+
     def static_world(self) -> None:
-        rr, rec, sc, s = self.rr, self.rec, self.res.scenario, self.scale
+        rr, rec, sc = self.rr, self.rec, self.res.scenario
         pos = self.res.position if self.n else np.zeros(1)
         x0, x1 = float(pos.min()) + self.mesh.r_rear, float(pos.max()) + self.mesh.r_front
         rec.log(self.path("world/rail_undeformed"),
@@ -327,36 +394,36 @@ class _Tree:
             return
         ls = sc.track.sleeper_spacing
         idx = self.sleeper_range()
-        voids = {v.sleeper: v for v in sc.voids}
+        if self.fr is not None and self.n:  # the moving parts: their fixed appearance
+            rec.log(self.path("world/sleepers"), rr.Boxes3D.from_fields(
+                half_sizes=[_SLEEPER_HALF], fill_mode="solid"), static=True)
+            if sc.track.has_ballast_mass:
+                _, colors, labels = self.ballast_rest(idx)
+                rec.log(self.path("world/ballast"), rr.Boxes3D.from_fields(
+                    half_sizes=[_BALLAST_HALF], colors=colors, labels=labels,
+                    fill_mode="solid"), static=True)
+            return
+        # without frames: supported sleepers and all ballast at rest
+        voids = {v.sleeper for v in sc.voids}
         sup = np.array([i for i in idx if i not in voids], dtype=float)
         zc = _SLEEPER_TOP - _SLEEPER_HALF[2]
         rec.log(self.path("world/sleepers"), rr.Boxes3D(
             centers=np.column_stack([sup * ls, 0 * sup, zc + 0 * sup]),
-            half_sizes=[_SLEEPER_HALF], colors=[SUPPORT_COLORS["supported"]], fill_mode="solid"),
+            half_sizes=[_SLEEPER_HALF], colors=[SUPPORT_COLORS["supported"]], fill_mode="solid",
+            labels=["sleepers at rest (no frames recorded)"] if len(sup) else None),
             static=True)
         if sc.track.has_ballast_mass:
             xb = idx * ls
-            top = np.full(len(idx), _SLEEPER_TOP - 2 * _SLEEPER_HALF[2])
-            colors, labels = [], []
-            for k, i in enumerate(idx):
-                v = voids.get(int(i))
-                if v is None:
-                    colors.append(_BALLAST)
-                    labels.append("")
-                else:  # the gap drawn to the same exaggeration as the displacements
-                    top[k] -= s * v.gap
-                    colors.append(_BALLAST_VOID)
-                    labels.append(f"void under sleeper {i}: gap {v.gap * 1e3:.2f} mm, "
-                                  f"support loss {v.loss * 100:.0f} %")
+            zb, colors, labels = self.ballast_rest(idx)
             rec.log(self.path("world/ballast"), rr.Boxes3D(
-                centers=np.column_stack([xb, 0 * xb, top - _BALLAST_HALF[2]]),
+                centers=np.column_stack([xb, 0 * xb, zb]),
                 half_sizes=[_BALLAST_HALF], colors=colors, labels=labels, fill_mode="solid"),
                 static=True)
 
     def rail_points(self) -> np.ndarray:
-        """Moving coordinates [m] of the drawn rail line: every ``RAIL_POINT_SPACING`` near
-        the wheels (within 6 / beta, where the influence lines exceed 0.25 % of their peak),
-        and the two ends of the truncated segment."""
+        """Moving coordinates [m] of the fitted rail line (no frames): every
+        ``RAIL_POINT_SPACING`` near the wheels (within 6 / beta, where the influence lines
+        exceed 0.25 % of their peak), and the two ends of the truncated segment."""
         reach = 6.0 / _foundation_beta(self.res)
         r = np.arange(self.mesh.r_rear, self.mesh.r_front + 1e-9, RAIL_POINT_SPACING)
         near = np.min(np.abs(r[:, None] + self.veh.wheel_offsets[None, :]), axis=1) <= reach
@@ -364,74 +431,151 @@ class _Tree:
         return r[near]
 
     # --- animated geometry (every ``self.every``-th recorded step)
-    def frames_world(self) -> None:
+    def rail_world(self) -> None:
+        """The rail over the truncated moving segment: through the nodal deflections of the
+        frames, or (no frames) the Winkler fit to the deflection under the wheels."""
+        rr, rec, res, s = self.rr, self.rec, self.res, self.scale
+        f = self.frames
+        pos = res.position[f]
+        if self.fr is not None:
+            r = np.asarray(self.fr.node_r, dtype=float)
+            y = np.asarray(self.fr.rail_deflection)[self.sel]
+            label = f"rail, nodal deflection x{s:g}"
+        else:
+            r = self.rail_points()
+            y = rail_line(res, r)[f]
+            label = (f"rail, deflection x{s:g} (no frames recorded: fitted to the deflection "
+                     "under the wheels)")
+        strips = np.stack([pos[:, None] + r[None, :], np.zeros_like(y), -s * y], axis=-1)
+        rec.log(self.path("world/rail"), rr.LineStrips3D.from_fields(
+            colors=[_RAIL], radii=[0.015], labels=[label]), static=True)
+        rec.send_columns(self.path("world/rail"), indexes=self.index(f),
+                         columns=rr.LineStrips3D.columns(strips=list(strips.astype(np.float32))))
+
+    def track_frames_world(self) -> None:
+        """Every sleeper (coloured by support state) and ballast mass the segment passes
+        over, at its displacement in the frame, or at the far-field rest value while
+        outside the segment (not simulated there)."""
+        from .track import far_field
+
+        rr, rec, sc, s = self.rr, self.rec, self.res.scenario, self.scale
+        tr = sc.track
+        if not tr.has_sleepers:
+            return
+        fr, sel = self.fr, self.sel
+        idx = self.sleeper_range()
+        nf, ns = len(sel), len(idx)
+        far = far_field(tr)
+        ys, yb = np.full((nf, ns), far[1]), np.full((nf, ns), far[2])
+        index = np.asarray(fr.sleeper_index)[sel]
+        fys = np.asarray(fr.sleeper_displacement, dtype=float)[sel]
+        fyb = np.asarray(fr.ballast_displacement, dtype=float)[sel]
+        col = index - (idx[0] if ns else 0)
+        # -1 marks an unused slot, but is also sleeper -1: a used slot holds a number
+        used = ((index != -1) | np.isfinite(fys)) & (col >= 0) & (col < ns)
+        fi, si = np.nonzero(used)
+        ys[fi, col[fi, si]] = np.where(np.isfinite(fys[fi, si]), fys[fi, si], far[1])
+        yb[fi, col[fi, si]] = np.where(np.isfinite(fyb[fi, si]), fyb[fi, si], far[2])
+
+        voids = {v.sleeper: v for v in sc.voids}
+        is_void = np.array([int(i) in voids for i in idx], dtype=bool)
+        gap = np.array([voids[int(i)].gap if int(i) in voids else 0.0 for i in idx])
+        can = np.array([voids[int(i)].loss < 1.0 if int(i) in voids else True for i in idx])
+        state = np.where(is_void[None, :],
+                         1 + _gap_closed(ys, yb, gap[None, :], can[None, :]), 0)
+        palette = np.array([_pack_rgba(SUPPORT_COLORS[k]) for k in _STATES], dtype=np.uint32)
+        labels = np.where(is_void[None, :],
+                          np.char.add([f"sleeper {i}: " for i in idx],
+                                      np.array(_STATES)[state]), "")
+        ix = self.index(self.frames)
+        xs = np.broadcast_to(idx * tr.sleeper_spacing, (nf, ns))
+        zs = _SLEEPER_TOP - _SLEEPER_HALF[2] - s * ys
+        rec.send_columns(self.path("world/sleepers"), indexes=ix, columns=rr.Boxes3D.columns(
+            centers=np.stack([xs, np.zeros_like(zs), zs], axis=-1).reshape(-1, 3),
+            colors=palette[state].ravel(), labels=labels.ravel().tolist(),
+        ).partition([ns] * nf))
+        if tr.has_ballast_mass:
+            zb = self.ballast_rest(idx)[0][None, :] - s * yb
+            rec.send_columns(self.path("world/ballast"), indexes=ix, columns=rr.Boxes3D.columns(
+                centers=np.stack([xs, np.zeros_like(zb), zb], axis=-1).reshape(-1, 3),
+            ).partition([ns] * nf))
+
+    def void_sleepers_world(self) -> None:
+        """Without frames: the void sleepers alone move, with their recorded displacement."""
+        rr, rec, res, sc, s = self.rr, self.rec, self.res, self.res.scenario, self.scale
+        if not (sc.voids and sc.track.has_sleepers):
+            return
+        f = self.frames
+        nf = len(f)
+        ys, _, closed = support_states(res)
+        ys, closed = ys[f], closed[f]
+        nv = len(sc.voids)
+        xs = np.array([v.sleeper for v in sc.voids], dtype=float) * sc.track.sleeper_spacing
+        zc = _SLEEPER_TOP - _SLEEPER_HALF[2] - s * ys
+        centers = np.stack([np.broadcast_to(xs, ys.shape), np.zeros_like(ys), zc], axis=-1)
+        states = np.array(_STATES[1:])[closed]
+        colors = np.array([_pack_rgba(SUPPORT_COLORS[k]) for k in states.ravel()],
+                          dtype=np.uint32)
+        labels = [f"sleeper {v.sleeper}: {st}" for row in states for v, st in zip(sc.voids, row)]
+        rec.log(self.path("world/void_sleepers"), rr.Boxes3D.from_fields(
+            half_sizes=[_SLEEPER_HALF], fill_mode="solid"), static=True)
+        rec.send_columns(self.path("world/void_sleepers"), indexes=self.index(f),
+                         columns=rr.Boxes3D.columns(centers=centers.reshape(-1, 3),
+                                                    colors=colors, labels=labels,
+                                                    ).partition([nv] * nf))
+
+    def vehicle_world(self) -> None:
+        """Wheels at their recorded displacement (absolute, like the rail they sit on); car
+        body and bogies (or the sprung mass) with the recorded upper DOFs less the static
+        suspension compression."""
         rr, rec, res, sc, s = self.rr, self.rec, self.res, self.res.scenario, self.scale
         f = self.frames
         nf = len(f)
         ix = self.index(f)
         pos = res.position[f]
-        # rail over the truncated moving segment
-        r = self.rail_points()
-        y = rail_line(res, r)[f]
-        strips = np.stack([pos[:, None] + r[None, :], np.zeros_like(y), -s * y], axis=-1)
-        label = f"rail, deflection x{s:g} (fitted to the deflection under the wheels)"
-        rec.send_columns(self.path("world/rail"), indexes=ix, columns=rr.LineStrips3D.columns(
-            strips=list(strips.astype(np.float32)), colors=[_RAIL] * nf, radii=[0.015] * nf,
-            labels=[label] * nf))
-        # void sleepers
-        if sc.voids and sc.track.has_sleepers:
-            ys, closed = support_states(res)
-            ys, closed = ys[f], closed[f]
-            nv = len(sc.voids)
-            xs = np.array([v.sleeper for v in sc.voids], dtype=float) * sc.track.sleeper_spacing
-            zc = _SLEEPER_TOP - _SLEEPER_HALF[2] - s * ys
-            centers = np.stack([np.broadcast_to(xs, ys.shape), np.zeros_like(ys), zc], axis=-1)
-            states = np.array(["hanging", "gap closed"])[closed]
-            colors = np.array([_pack_rgba(SUPPORT_COLORS[k]) for k in states.ravel()],
-                              dtype=np.uint32)
-            labels = [f"sleeper {v.sleeper}: {st}" for row in states
-                      for v, st in zip(sc.voids, row)]
-            rec.send_columns(self.path("world/void_sleepers"), indexes=ix,
-                             columns=rr.Boxes3D.columns(
-                                 centers=centers.reshape(-1, 3),
-                                 half_sizes=np.tile(_SLEEPER_HALF, (nf * nv, 1)),
-                                 colors=colors, labels=labels,
-                             ).partition([nv] * nf))
-        # wheels: recorded displacement (absolute, like the rail line they sit on)
         nw = self.veh.n_wheels
         w = res.wheel_displacement[f]
         xw = pos[:, None] - self.veh.wheel_offsets[None, :]
-        centers = np.stack([xw, np.zeros_like(xw), _WHEEL_RADIUS - s * w], axis=-1)
+        rec.log(self.path("world/vehicle/wheels"), rr.Boxes3D.from_fields(
+            half_sizes=[(_WHEEL_RADIUS, _WHEEL_HALF_WIDTH, _WHEEL_RADIUS)], colors=[_WHEEL],
+            labels=[f"wheel {j + 1}" for j in range(nw)]), static=True)
         rec.send_columns(self.path("world/vehicle/wheels"), indexes=ix, columns=rr.Boxes3D.columns(
-            centers=centers.reshape(-1, 3),
-            half_sizes=np.tile((_WHEEL_RADIUS, _WHEEL_HALF_WIDTH, _WHEEL_RADIUS), (nf * nw, 1)),
-            colors=np.full(nf * nw, _pack_rgba(_WHEEL), dtype=np.uint32),
+            centers=np.stack([xw, np.zeros_like(xw), _WHEEL_RADIUS - s * w],
+                             axis=-1).reshape(-1, 3),
         ).partition([nw] * nf))
-        # car body and bogies: reconstructed motion relative to the static state
-        if self.q is not None and sc.vehicle.kind == "ten_dof":
+        if self.q is None:
+            return
+        # at zero wheel displacement the static state compresses the suspension only
+        dq = self.q[f] - self.veh.static_upper(np.zeros(nw))[None, :]
+        z_top = 2 * _WHEEL_RADIUS + 0.05
+        if sc.vehicle.kind == "ten_dof":
             v = sc.vehicle
-            dq = self.q[f] - self.q[0]
             offs = np.array([v.l1 + v.l2, v.l2, 2 * v.l1 + v.l2])
-            half = np.array([(v.l1 + _CAR_HALF[0], _CAR_HALF[1], _CAR_HALF[2]),
-                             (v.l2 + _BOGIE_HALF[0], _BOGIE_HALF[1], _BOGIE_HALF[2]),
-                             (v.l2 + _BOGIE_HALF[0], _BOGIE_HALF[1], _BOGIE_HALF[2])])
-            z_bogie = 2 * _WHEEL_RADIUS + 0.05 + _BOGIE_HALF[2]
+            half = [(v.l1 + _CAR_HALF[0], _CAR_HALF[1], _CAR_HALF[2]),
+                    (v.l2 + _BOGIE_HALF[0], _BOGIE_HALF[1], _BOGIE_HALF[2]),
+                    (v.l2 + _BOGIE_HALF[0], _BOGIE_HALF[1], _BOGIE_HALF[2])]
+            z_bogie = z_top + _BOGIE_HALF[2]
             z0 = np.array([z_bogie + _BOGIE_HALF[2] + 0.3 + _CAR_HALF[2], z_bogie, z_bogie])
-            xb = pos[:, None] - offs[None, :]
-            centers = np.stack([xb, np.zeros_like(xb), z0[None, :] - s * dq[:, 0::2]], axis=-1)
-            quats = _quat_y(np.arctan(s * dq[:, 1::2]))
-            names = ["car body", "front bogie", "rear bogie"]
-            rec.send_columns(self.path("world/vehicle/bodies"), indexes=ix,
-                             columns=rr.Boxes3D.columns(
-                                 centers=centers.reshape(-1, 3), half_sizes=np.tile(half, (nf, 1)),
-                                 quaternions=quats.reshape(-1, 4),
-                                 colors=np.full(nf * 3, _pack_rgba(_BODY), dtype=np.uint32),
-                                 labels=[f"{n} (reconstructed motion)" for n in names] * nf,
-                             ).partition([3] * nf))
+            bounce, pitch = dq[:, 0::2], dq[:, 1::2]
+        else:  # a sprung mass above a single wheel
+            offs, half = np.zeros(1), [_SPRUNG_HALF]
+            z0 = np.array([z_top + 0.2 + _SPRUNG_HALF[2]])
+            bounce, pitch = dq[:, :1], np.zeros((nf, 1))
+        nb = len(offs)
+        _, _, names = _upper_names(sc.vehicle.kind, self.q.shape[1])
+        rec.log(self.path("world/vehicle/bodies"), rr.Boxes3D.from_fields(
+            half_sizes=half, colors=[_BODY], labels=list(dict.fromkeys(names))), static=True)
+        xb = pos[:, None] - offs[None, :]
+        rec.send_columns(self.path("world/vehicle/bodies"), indexes=ix, columns=rr.Boxes3D.columns(
+            centers=np.stack([xb, np.zeros_like(xb), z0[None, :] - s * bounce],
+                             axis=-1).reshape(-1, 3),
+            quaternions=_quat_y(np.arctan(s * pitch)).reshape(-1, 4),
+        ).partition([nb] * nf))
 
     def about(self) -> None:
         res, sc = self.res, self.res.scenario
         daf = res.daf
+        framed = self.fr is not None
         lines = [
             f"# {sc.name} at {sc.speed * 3.6:.1f} km/h",
             "",
@@ -447,26 +591,50 @@ class _Tree:
             "wheel [mm] (sleeper i at x = i x "
             f"{sc.track.sleeper_spacing:g} m). Downward displacement is positive.",
             "",
-            f"3-D view: vertical displacements exaggerated x{self.scale:g}; one frame every "
-            f"{self.every} recorded step(s) (the plots keep every recorded step).",
+            "Plots: the simulated channels unchanged, every recorded step: contact force, rail "
+            "deflection and wheel displacement under each wheel, the void sleepers and the "
+            "ballast masses under them (their far-field rest value while outside the "
+            "simulated segment), car body and bogie bounce and pitch (absolute, the static "
+            "suspension compression included).",
             "",
-            "* Rail: drawn over the truncated segment that moves with the train. The engine "
-            "records the rail deflection under the wheels only; the line is a superposition of "
-            "Winkler influence lines (one per wheel, equivalent foundation of pad, ballast and "
-            "subgrade in series) fitted to the recorded deflection under every wheel; it is not "
-            "the computed rail profile between and beyond the wheels.",
-            "* Sleepers: grey = supported (at rest: their displacement is not recorded); "
-            "void sleepers move with their recorded displacement, orange = hanging, blue = gap "
-            "closed (displacement beyond the gap and the support not fully lost; the ballast "
-            "under a void is not recorded, so the gap is compared with the sleeper "
-            "displacement alone). Outside the truncated segment a void sleeper is drawn at rest.",
-            "* Ballast masses: static boxes; under a void darker and lowered by the gap "
-            "(same exaggeration).",
-            "* Wheels: recorded displacement. Car body and bogies: reconstructed from the "
-            "recorded wheel displacements through the suspension equations (not an engine "
-            "output), drawn relative to the static state at the start of recording; pitch "
-            "drawn as atan(scale x angle).",
+            f"3-D view: vertical displacements exaggerated x{self.scale:g}; one frame every "
+            f"{self.every} recorded step(s)"
+            + (", each a snapshot of the whole simulated segment" if framed else
+               " (no frames of the segment were recorded with this result)") + ".",
+            "",
         ]
+        gap_rule = ("blue = gap closed (the sleeper has moved down relative to its ballast by "
+                    "more than the gap and some support remains: the support is engaged)")
+        if framed:
+            lines += [
+                "* Rail: a line through the computed nodal deflections of the truncated "
+                "segment that moves with the train.",
+                "* Sleepers: every sleeper at its computed displacement; grey = supported, "
+                f"void sleepers orange = hanging, {gap_rule}.",
+                "* Ballast masses: under every sleeper, at their computed displacement; under "
+                "a void darker and lowered by the gap (same exaggeration)."
+                if sc.track.has_ballast_mass else "* No ballast masses on this track.",
+                "* Outside the truncated segment the model does not simulate the track: "
+                "sleepers and ballast are drawn there at their far-field rest position.",
+            ]
+        else:
+            lines += [
+                "* Rail: drawn over the truncated segment that moves with the train. This "
+                "result holds the rail deflection under the wheels only; the line is a "
+                "superposition of Winkler influence lines (one per wheel, equivalent "
+                "foundation of pad, ballast and subgrade in series) fitted to the recorded "
+                "deflection under every wheel; it is not the computed rail profile between "
+                "and beyond the wheels (run with frames for that).",
+                "* Sleepers: grey = supported, at rest (not in this result); void sleepers "
+                f"move with their recorded displacement, orange = hanging, {gap_rule}. "
+                "Outside the truncated segment a void sleeper is drawn at rest.",
+                "* Ballast masses: static boxes at rest; under a void darker and lowered by "
+                "the gap (same exaggeration).",
+            ]
+        lines.append(
+            "* Wheels: recorded displacement. Car body and bogies: the recorded upper vehicle "
+            "DOFs, drawn less the static suspension compression so that at rest they sit on "
+            "their wheels; pitch drawn as atan(scale x angle).")
         self.rec.log(self.path("about"), self.rr.TextDocument("\n".join(lines),
                                                               media_type="text/markdown"),
                      static=True)
@@ -479,11 +647,17 @@ class _Tree:
         if sc.voids:
             tabs.append(rrb.TimeSeriesView(origin=p("series/void_sleeper_displacement_m"),
                                            name="Void sleepers [m]"))
+            if sc.track.has_ballast_mass:
+                tabs.append(rrb.TimeSeriesView(origin=p("series/void_ballast_displacement_m"),
+                                               name="Ballast under the voids [m]"))
         tabs.append(rrb.TimeSeriesView(origin=p("series/wheel_displacement_m"),
                                        name="Wheel displacement [m]"))
         if self.q is not None:
             tabs.append(rrb.TimeSeriesView(origin=p("series/body_bounce_m"),
-                                           name="Car body / bogie bounce [m] (reconstructed)"))
+                                           name="Car body / bogie bounce [m]"))
+            if _upper_names(sc.vehicle.kind, self.q.shape[1])[1]:
+                tabs.append(rrb.TimeSeriesView(origin=p("series/body_pitch_rad"),
+                                               name="Car body / bogie pitch [rad]"))
         tabs.append(rrb.TextDocumentView(origin=p("about"), name="About"))
         return rrb.Horizontal(
             rrb.Spatial3DView(origin=p("world"),
@@ -552,8 +726,11 @@ def write_recording(results: RunResult | Sequence[RunResult], path: str | Path, 
         Entity roots, one per result (default: the root for a single result, ``case_k``
         for several; ``/`` and spaces are replaced).
     every
-        One 3-D frame per ``every`` recorded steps (default: at most ``MAX_AUTO_FRAMES``
-        frames); the time series keep every recorded step.
+        One 3-D frame per ``every`` recorded steps; the time series keep every recorded
+        step. Default: the result's frames (``RunResult.frames``), or without frames at most
+        ``MAX_AUTO_FRAMES`` frames. With frames, ``every`` must be a multiple of their
+        decimation (ValueError otherwise): run with ``frame_every=frame_every_for(scenario,
+        every)``.
     scale
         Vertical exaggeration of the 3-D view (default: a round factor per result).
     spawn
@@ -562,7 +739,8 @@ def write_recording(results: RunResult | Sequence[RunResult], path: str | Path, 
     ensemble
         DAF of every sample of a Monte Carlo run, logged under ``/ensemble``.
 
-    Returns the path. Raises RecordingError if Rerun is disabled or nothing was written.
+    A result without frames is drawn with a fitted rail line and sleepers at rest (labelled
+    so). Returns the path. Raises RecordingError if Rerun is disabled or nothing was written.
     The file appears complete or not at all (written under a temporary name, then moved).
     """
     import rerun as rr
@@ -643,9 +821,11 @@ def worst_samples(samples_file: str | Path, n: int) -> list[int]:
 def record_worst_samples(out_dir: str | Path, base: dict, spec, path: str | Path, n: int = 3, *,
                          every: int | None = None, spawn: bool = False) -> tuple[Path, list[int]]:
     """Re-run the ``n`` most severe samples of the Monte Carlo run in ``out_dir`` (from its
-    samples.parquet) with recording on, and write them with the DAF distribution of all
-    samples to ``path``. A sample depends only on the seed and its id, so the re-run is the
-    sample of the table. Returns (path, sample ids recorded, most severe first)."""
+    samples.parquet) with recording and frames on (``every``: recorded rows per 3-D frame,
+    default one decimation for all that keeps each at most ``MAX_AUTO_FRAMES`` frames), and
+    write them with the DAF distribution of all samples to ``path``. A sample depends only
+    on the seed and its id, so the re-run is the sample of the table. Returns (path, sample
+    ids recorded, most severe first)."""
     import pyarrow.parquet as pq
 
     from .ensemble import draw_sample, sample_scenario
@@ -656,7 +836,9 @@ def record_worst_samples(out_dir: str | Path, base: dict, spec, path: str | Path
     ids = worst_samples(samples_file, n)
     check_enabled()
     draws = [draw_sample(spec, i) for i in ids]
-    results = run_batch([sample_scenario(base, d) for d in draws], record=True) if ids else []
+    scenarios = [sample_scenario(base, d) for d in draws]
+    frame_every = max((frame_every_for(sc, every) for sc in scenarios), default=1)
+    results = run_batch(scenarios, record=True, frame_every=frame_every) if ids else []
     t = pq.read_table(samples_file, columns=["sample_id", "daf", "speed_kmh"])
     ens = EnsembleDAF(np.asarray(t.column("sample_id").to_numpy()),
                       np.asarray(t.column("daf").to_numpy(zero_copy_only=False), dtype=float),
