@@ -75,11 +75,13 @@ def test_frames_hold_the_same_numbers_as_the_series(case1):
     wn = np.searchsorted(f.node_r, -offsets)
     assert np.allclose(f.node_r[wn], -offsets, atol=1e-9)
     assert np.array_equal(f.rail_deflection[:, wn], r.rail_deflection[f.rows])
-    fr, col = np.nonzero(f.sleeper_index == 0)
+    fr, col = np.nonzero(f.sleeper_used & (f.sleeper_index == 0))
     assert len(fr) > 10
     assert np.array_equal(f.sleeper_displacement[fr, col], r.void_sleeper_displacement[f.rows[fr], 0])
     assert np.array_equal(f.ballast_displacement[fr, col], r.void_ballast_displacement[f.rows[fr], 0])
-    used = f.sleeper_index >= 0
+    used = f.sleeper_used
+    assert np.all(np.isnan(f.sleeper_displacement[~used]))
+    assert np.any(used & (f.sleeper_index < 0))  # sleepers behind the reference one count too
     x_rel = f.sleeper_index * sc.track.sleeper_spacing - r.position[f.rows][:, None]
     assert np.all((x_rel[used] > f.node_r[0]) & (x_rel[used] < f.node_r[-1]))
     for row_index, row_used in zip(f.sleeper_index, used):

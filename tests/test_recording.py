@@ -215,7 +215,7 @@ def test_sleepers_and_ballast_move_with_the_frames(case1):
     zb_rest = z_rest - rec_mod._SLEEPER_HALF[2] - rec_mod._BALLAST_HALF[2]
     drawn = np.full((nf, ns), np.nan)
     drawn_b = np.full((nf, ns), np.nan)
-    used = np.isfinite(fr.sleeper_displacement)  # unused slots hold NaN (index -1)
+    used = fr.sleeper_used
     for k in range(nf):
         col = fr.sleeper_index[k, used[k]] - idx[0]
         drawn[k, col] = fr.sleeper_displacement[k, used[k]]

@@ -27,7 +27,9 @@ or the thread count. An instance past its last step keeps integrating (its lane-
 still run) but its statistics and records are frozen.
 """
 
+import contextlib
 import os
+import sys
 
 os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
 
@@ -65,12 +67,14 @@ def init(threads: int | None = None, debug: bool | None = None) -> None:
     extra = {}
     if os.environ.get("TMEM_TAICHI_CACHE"):  # where compiled kernels are kept between runs
         extra["offline_cache_file_path"] = os.environ["TMEM_TAICHI_CACHE"]
-    ti.init(
-        arch=ti.cpu, default_fp=ti.f64, default_ip=ti.i32, cpu_max_num_threads=threads,
-        # the default splits a parallel loop of < 1024 iterations onto one thread
-        make_cpu_multithreading_loop=False, offline_cache=True, debug=debug,
-        log_level=ti.WARN, **extra,
-    )
+    # ti.init prints "[Taichi] Starting on arch=..." on stdout: keep stdout for results
+    with contextlib.redirect_stdout(sys.stderr):
+        ti.init(
+            arch=ti.cpu, default_fp=ti.f64, default_ip=ti.i32, cpu_max_num_threads=threads,
+            # the default splits a parallel loop of < 1024 iterations onto one thread
+            make_cpu_multithreading_loop=False, offline_cache=True, debug=debug,
+            log_level=ti.WARN, **extra,
+        )
     _initialised.update(threads=threads, debug=debug)
 
 
@@ -154,9 +158,10 @@ class BatchEngine:
         self.vmax = ti.field(f64, shape=Bp)
         self.hist = ti.field(f64, shape=(Bp, max(nrec, 1), nch))
         self.nfr = nfr
-        self.fr_rail = ti.field(f64, shape=(Bp, max(nfr, 1), n // 2 if nfr else 1))
-        self.fr_ys = ti.field(f64, shape=(Bp, max(nfr, 1), ns if nfr else 1))
-        self.fr_yb = ti.field(f64, shape=(Bp, max(nfr, 1), ns if nfr else 1))
+        # frames only for the B real instances (not the idle lanes that pad the last group)
+        self.fr_rail = ti.field(f64, shape=(B, max(nfr, 1), n // 2 if nfr else 1))
+        self.fr_ys = ti.field(f64, shape=(B, max(nfr, 1), ns if nfr else 1))
+        self.fr_yb = ti.field(f64, shape=(B, max(nfr, 1), ns if nfr else 1))
 
     def nbytes(self) -> int:
         """Bytes held in this batch's fields."""
@@ -534,7 +539,7 @@ class BatchEngine:
                         self.hist[b, row, 3 * nw + 2 * self.nv + r] = self.x[b, r]
                 fe = self.ipar[b, IIDX["frame_every"]]
                 if ti.static(self.nfr > 0):
-                    if fe > 0 and row % fe == 0 and row // fe < self.nfr:
+                    if fe > 0 and row % fe == 0 and row // fe < self.nfr and b < self.B:
                         fr = row // fe
                         for k in range(self.n // 2):
                             self.fr_rail[b, fr, k] = self.u[g, 2 * k + HB][l] + yr_far

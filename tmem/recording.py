@@ -157,10 +157,9 @@ def frame_every_for(scenario: Scenario, every: int | None = None) -> int:
         if every < 1:
             raise ValueError(f"every must be >= 1, got {every}")
         return int(every)
-    from .instance import build_instance
-    from .simulate import _n_rec
+    from .simulate import n_recorded
 
-    return _auto_every(_n_rec(build_instance(scenario)))
+    return _auto_every(n_recorded(scenario))
 
 
 # ------------------------------------------------------------------------------ physics
@@ -471,8 +470,7 @@ class _Tree:
         fys = np.asarray(fr.sleeper_displacement, dtype=float)[sel]
         fyb = np.asarray(fr.ballast_displacement, dtype=float)[sel]
         col = index - (idx[0] if ns else 0)
-        # -1 marks an unused slot, but is also sleeper -1: a used slot holds a number
-        used = ((index != -1) | np.isfinite(fys)) & (col >= 0) & (col < ns)
+        used = np.asarray(fr.sleeper_used)[sel] & (col >= 0) & (col < ns)
         fi, si = np.nonzero(used)
         ys[fi, col[fi, si]] = np.where(np.isfinite(fys[fi, si]), fys[fi, si], far[1])
         yb[fi, col[fi, si]] = np.where(np.isfinite(fyb[fi, si]), fyb[fi, si], far[2])

@@ -18,15 +18,19 @@ class Frames:
     node_r : ndarray, shape (n_nodes,) [m], rail nodes in the moving frame, relative to the
         front wheel (negative behind it); the node at r is at x = position + r on the track
     rail_deflection : ndarray, shape (nf, n_nodes) [m]
-    sleeper_index : ndarray, shape (nf, n_sleepers), int, the sleepers in the segment
-        (track index, x = index * sleeper spacing), -1 for unused slots
-    sleeper_displacement, ballast_displacement : ndarray, shape (nf, n_sleepers) [m], NaN
+    sleeper_used : ndarray, shape (nf, n_slots), bool: the slot holds a sleeper of the
+        segment (the used slots of a frame come first, rear to front)
+    sleeper_index : ndarray, shape (nf, n_slots), int, the sleepers in the segment (track
+        index, x = index * sleeper spacing; negative behind the reference sleeper); 0 where
+        unused (look at ``sleeper_used``)
+    sleeper_displacement, ballast_displacement : ndarray, shape (nf, n_slots) [m], NaN
         for unused slots (ballast: NaN on tracks without ballast masses)
     """
 
     rows: np.ndarray
     node_r: np.ndarray
     rail_deflection: np.ndarray
+    sleeper_used: np.ndarray
     sleeper_index: np.ndarray
     sleeper_displacement: np.ndarray
     ballast_displacement: np.ndarray

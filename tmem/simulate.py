@@ -112,6 +112,11 @@ def _pack(inst: Instance) -> tuple[dict, dict]:
     return par, ipar
 
 
+def n_recorded(scenario: Scenario) -> int:
+    """Rows of the recorded series of a run of ``scenario`` (``RunResult.t``)."""
+    return _n_rec(build_instance(scenario))
+
+
 def _n_rec(inst: Instance, record: bool = True) -> int:
     if not record:
         return 0
@@ -296,7 +301,8 @@ def _frames(inst: Instance, rows: np.ndarray, every: int, rail, ys, yb) -> Frame
     keep = np.arange(0, len(rows), every)
     tr = inst.scenario.track
     ns = inst.n_slots
-    index = np.full((len(keep), ns), -1, dtype=np.int64)
+    index = np.zeros((len(keep), ns), dtype=np.int64)
+    used = np.zeros((len(keep), ns), dtype=bool)
     ys_out = np.full((len(keep), ns), np.nan)
     yb_out = np.full((len(keep), ns), np.nan)
     for f, row in enumerate(keep):
@@ -307,8 +313,9 @@ def _frames(inst: Instance, rows: np.ndarray, every: int, rail, ys, yb) -> Frame
         idx = np.arange(lo, hi + 1)
         sl = [slot_of(int(i), ns) for i in idx]
         index[f, : len(idx)] = idx
+        used[f, : len(idx)] = True
         ys_out[f, : len(idx)] = ys[f, sl]
         if tr.kind == "ballasted":
             yb_out[f, : len(idx)] = yb[f, sl]
     return Frames(rows=keep, node_r=inst.mesh.r_rear + inst.mesh.h * np.arange(inst.mesh.n_nodes), rail_deflection=rail[: len(keep)].copy(),
-                  sleeper_index=index, sleeper_displacement=ys_out, ballast_displacement=yb_out)
+                  sleeper_used=used, sleeper_index=index, sleeper_displacement=ys_out, ballast_displacement=yb_out)
