@@ -414,3 +414,38 @@ def test_montecarlo_records_the_most_severe_samples(tmp_path):
             rows += list(zip(rb.column("sample").to_pylist(),
                              rb.column("Scalars:scalars").flatten().to_pylist()))
     assert sorted(rows) == sorted(zip(ids.tolist(), daf.tolist()))
+
+
+def test_sweep_records_the_figure_cases_and_the_daf_table(tmp_path):
+    """`tmem sweep --rerun` re-runs the contact-force figure's cases with every step recorded:
+    each case's recorded peak force is the one in sweep.csv (same scenario, same arithmetic;
+    only the series are kept more densely), and /sweep holds the DAF of every grid point:
+    against the speed on the `speed_kmh` timeline and as bars per case."""
+    out, rrd = tmp_path / "sweep", tmp_path / "sweep.rrd"
+    r = runner.invoke(app, ["sweep", str(CASE1), "--out", str(out), "--cases", "1,2",
+                            "--speeds-kmh", "300,320", *SET[:6], "--rerun", str(rrd),
+                            "--rerun-every", "50"], prog_name="tmem")
+    assert r.exit_code == 0, r.output
+    assert rrd.exists() and rrd.stat().st_size > 0, "no recording written"
+    import csv
+
+    rows = list(csv.DictReader((out / "sweep.csv").open()))
+    ents = _entities(rrd)
+    for case in (1, 2):
+        row = next(x for x in rows if int(x["case"]) == case and float(x["speed_kmh"]) == 320)
+        _, _, force = _series(rrd, f"/case_{case}_320kmh/series/contact_force_N")
+        assert force.max() == float(row["max_contact_force_N"])
+        got = []
+        for ch in _chunks(rrd, f"/sweep/daf/case_{case}"):
+            if not ch.is_static:
+                rb = ch.to_record_batch()
+                got += list(zip(rb.column("speed_kmh").to_pylist(),
+                                rb.column("Scalars:scalars").flatten().to_pylist()))
+        expected = sorted((round(float(x["speed_kmh"])), float(x["daf"])) for x in rows
+                          if int(x["case"]) == case)
+        assert sorted(got) == expected
+    assert not any(e.startswith("/case_1_300kmh") for e in ents)  # only the figure's speed
+    bars = np.asarray(_static(rrd, "/sweep/daf_by_case", "BarChart:values")[0]["buffer"],
+                      dtype=float)
+    assert np.allclose(bars, [float(next(x["daf"] for x in rows if int(x["case"]) == c
+                                         and float(x["speed_kmh"]) == 320)) for c in (1, 2)])

@@ -324,14 +324,20 @@ def sweep(
     set_: Annotated[Optional[list[str]], typer.Option(
         "--set", help="Override a base-scenario key, dotted.key=value (value read as "
                       "TOML).")] = None,
+    rerun_file: RerunFile = None,
+    rerun_every: RerunEvery = None,
+    spawn: Spawn = False,
 ) -> None:
     """Pattern x speed grid of the paper's section 4.2 cases, run as one batched ensemble.
 
     Writes sweep.csv (one row per case and speed), fig6_contact_force.png (cases 1-6 at one
     speed) and fig7_daf.png (DAF per case for every speed) into --out; prints the DAF table.
+    With --rerun, the figure's cases are re-run with every step recorded and written, with
+    the DAF of every case against the speed, to a Rerun recording.
     """
     from .sweep import GridError, build_grid, parse_cases, parse_speeds, run_sweep, write_outputs
 
+    _check_rerun(rerun_file)
     try:
         grid_cases, speeds = parse_cases(cases), parse_speeds(speeds_kmh)
         points = build_grid(scenario, grid_cases, speeds, set_ or (), figure_speed_kmh)
@@ -351,6 +357,14 @@ def sweep(
     if bad:
         typer.echo(f"warning: {len(bad)} instance(s) diverged (NaN in sweep.csv): "
                    f"(case, km/h) {bad[:10]}", err=True)
+    if rerun_file is not None:
+        from .recording import record_sweep
+
+        typer.echo("recording the figure's cases ...", err=True)
+        _, chosen = record_sweep(points, rows, rerun_file, every=rerun_every, spawn=spawn)
+        typer.echo("recorded           "
+                   + ", ".join(f"case {p.case} at {p.speed_kmh:g} km/h" for p in chosen), err=True)
+        _recorded(rerun_file, spawn)
 
 
 def _steps_progress_bar():

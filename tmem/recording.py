@@ -657,8 +657,16 @@ class _Tree:
                 tabs.append(rrb.TimeSeriesView(origin=p("series/body_pitch_rad"),
                                                name="Car body / bogie pitch [rad]"))
         tabs.append(rrb.TextDocumentView(origin=p("about"), name="About"))
+        # camera beside the track, framing the vehicle at the start and the voids ahead
+        x0 = float(self.res.position[0])
+        x_lo = x0 - float(self.veh.wheel_offsets[-1]) - 4.0
+        x_hi = max([x0 + 4.0] + [v.sleeper * sc.track.sleeper_spacing + 2.0 for v in sc.voids
+                                 if sc.track.has_sleepers])
+        x_mid, span = 0.5 * (x_lo + x_hi), x_hi - x_lo
+        eye = rrb.EyeControls3D(position=[x_mid, -0.95 * span, 0.3 * span],
+                                look_target=[x_mid, 0.0, 0.0], eye_up=[0.0, 0.0, 1.0])
         return rrb.Horizontal(
-            rrb.Spatial3DView(origin=p("world"),
+            rrb.Spatial3DView(origin=p("world"), eye_controls=eye,
                               name=f"Track and vehicle (vertical x{self.scale:g})"),
             rrb.Vertical(
                 rrb.TimeSeriesView(origin=p("series/contact_force_N"), name="Contact force [N]"),
@@ -709,15 +717,18 @@ def _ensemble_blueprint():
         rrb.Vertical(rrb.BarChartView(origin="/ensemble/daf_histogram",
                                       name="DAF distribution (counts)"),
                      rrb.TextDocumentView(origin="/ensemble/about", name="Summary")),
-        rrb.Vertical(rrb.TimeSeriesView(origin="/ensemble/daf", name="DAF per sample"),
-                     rrb.TimeSeriesView(origin="/ensemble/speed_kmh", name="Speed per sample")),
+        rrb.Vertical(rrb.TimeSeriesView(origin="/ensemble/daf",
+                                        name="DAF per sample (timeline sample)"),
+                     rrb.TimeSeriesView(origin="/ensemble/speed_kmh",
+                                        name="Speed per sample (timeline sample)")),
         name="ensemble")
 
 
 def write_recording(results: RunResult | Sequence[RunResult], path: str | Path, *,
                     names: Sequence[str] | None = None, every: int | None = None,
                     scale: float | None = None, spawn: bool = False,
-                    ensemble: EnsembleDAF | None = None, spawn_port: int = 9876) -> Path:
+                    ensemble: EnsembleDAF | None = None, sweep: Sequence | None = None,
+                    spawn_port: int = 9876) -> Path:
     """Write ``results`` (one RunResult, or several as separate entity trees) to ``path``.
 
     names
@@ -736,6 +747,9 @@ def write_recording(results: RunResult | Sequence[RunResult], path: str | Path, 
         display only the file is written.
     ensemble
         DAF of every sample of a Monte Carlo run, logged under ``/ensemble``.
+    sweep
+        Rows of a ``tmem sweep`` grid (``tmem.sweep.SweepRow``): DAF per case against the
+        speed, logged under ``/sweep`` on the ``speed_kmh`` timeline (km/h, rounded).
 
     A result without frames is drawn with a fitted rail line and sleepers at rest (labelled
     so). Returns the path. Raises RecordingError if Rerun is disabled or nothing was written.
@@ -760,7 +774,8 @@ def write_recording(results: RunResult | Sequence[RunResult], path: str | Path, 
     path = Path(path)
     check_enabled()
     trees = [_Tree(r, root, every, scale) for r, root in zip(results, roots)]
-    views = ([_ensemble_blueprint()] if ensemble is not None else []) + [
+    views = ([_ensemble_blueprint()] if ensemble is not None else []) + (
+        [_sweep_blueprint()] if sweep else []) + [
         t.blueprint(name=(root.strip("/") or None)) for t, root in zip(trees, roots)]
     layout = views[0] if len(views) == 1 else rrb.Tabs(*views)
     bp = rrb.Blueprint(layout, rrb.TimePanel(timeline="position_mm"), collapse_panels=False)
@@ -781,6 +796,8 @@ def write_recording(results: RunResult | Sequence[RunResult], path: str | Path, 
     try:
         if ensemble is not None:
             _log_ensemble(rec, ensemble)
+        if sweep:
+            _log_sweep(rec, sweep)
         for t in trees:
             t.log(rec)
     finally:
@@ -800,6 +817,78 @@ def spawn_note(spawn: bool) -> str | None:
                 "open it with `rerun FILE.rrd`" + ("" if shutil.which("rerun") else
                                                   " or `python -m rerun FILE.rrd`"))
     return None
+
+
+# ------------------------------------------------------------------------------ sweeps
+def _log_sweep(rec, rows) -> None:
+    import rerun as rr
+
+    cases = sorted({r.case for r in rows})
+    speeds = sorted({r.speed_kmh for r in rows})
+    daf = {(r.case, r.speed_kmh): r.daf for r in rows}
+    for case in cases:
+        pts = [(v, daf[(case, v)]) for v in speeds
+               if (case, v) in daf and np.isfinite(daf[(case, v)])]
+        if not pts:
+            continue
+        v, d = (np.array(a) for a in zip(*pts))
+        rec.log(f"/sweep/daf/case_{case}", rr.SeriesLines(names=[f"case {case}"]), static=True)
+        rec.send_columns(f"/sweep/daf/case_{case}",
+                         indexes=[rr.TimeColumn("speed_kmh", sequence=np.rint(v).astype(np.int64))],
+                         columns=rr.Scalars.columns(scalars=d))
+    # bars per case at the speed nearest 320 km/h (the paper's Fig. 6): seen on any timeline
+    v0 = min(speeds, key=lambda v: (abs(v - 320.0), v))
+    bars = np.array([daf.get((c, v0), np.nan) for c in cases], dtype=float)
+    rec.log("/sweep/daf_by_case", rr.BarChart(np.nan_to_num(bars), abscissa=np.array(cases, float)),
+            static=True)
+    head = "| km/h | " + " | ".join(f"case {c}" for c in cases) + " |"
+    table = [head, "|" + "---|" * (len(cases) + 1)] + [
+        f"| {v:g} | " + " | ".join(f"{daf.get((c, v), np.nan):.3f}" for c in cases) + " |"
+        for v in speeds]
+    rec.log("/sweep/about", rr.TextDocument(
+        f"# Sweep: {len(cases)} void patterns x {len(speeds)} speeds\n\n"
+        "DAF = max contact force / static wheel load. Case 1: one hanging sleeper; case "
+        "k >= 2: two, with k - 1 supported sleepers between.\n\n" + "\n".join(table) + "\n\n"
+        f"Bars: the DAF of each case at {v0:g} km/h. The DAF-against-speed plot uses the "
+        "`speed_kmh` timeline (km/h, rounded): pick it in the time panel (the other tabs, the "
+        "cases re-run with recording on, use `position_mm` or `time`).",
+        media_type="text/markdown"), static=True)
+
+
+def _sweep_blueprint():
+    import rerun.blueprint as rrb
+
+    return rrb.Horizontal(
+        rrb.Vertical(rrb.BarChartView(origin="/sweep/daf_by_case", name="DAF per case"),
+                     rrb.TimeSeriesView(origin="/sweep/daf",
+                                        name="DAF against speed (timeline speed_kmh)")),
+        rrb.TextDocumentView(origin="/sweep/about", name="DAF table"), name="sweep")
+
+
+def record_sweep(points: Sequence, rows: Sequence, path: str | Path, *,
+                 every: int | None = None, spawn: bool = False) -> tuple[Path, list]:
+    """Re-run the grid points that the sweep's contact-force figure shows (``SweepPoint.
+    recorded``; without any, the three with the largest DAF) with every step recorded and
+    frames on, and write them with the DAF of every grid point (``rows``) to ``path``.
+    Returns (path, the re-run points)."""
+    import dataclasses
+
+    from .simulate import run_batch
+
+    check_enabled()
+    chosen = [p for p in points if p.recorded]
+    if not chosen:
+        daf = {(r.case, r.speed_kmh): r.daf for r in rows}
+        ranked = sorted((p for p in points if np.isfinite(daf[(p.case, p.speed_kmh)])),
+                        key=lambda p: -daf[(p.case, p.speed_kmh)])
+        chosen = ranked[:3]
+    scenarios = [dataclasses.replace(p.scenario, numerics=dataclasses.replace(
+        p.scenario.numerics, record_every=1)) for p in chosen]
+    frame_every = max((frame_every_for(sc, every) for sc in scenarios), default=1)
+    results = run_batch(scenarios, record=True, frame_every=frame_every) if chosen else []
+    names = [f"case_{p.case}_{p.speed_kmh:g}kmh".replace(".", "_") for p in chosen]
+    write_recording(results, path, names=names, every=every, spawn=spawn, sweep=rows)
+    return Path(path), chosen
 
 
 # ------------------------------------------------------------------------------ ensembles
