@@ -37,16 +37,10 @@ import pytest
 import tmem.simulate as simulate
 from tmem.instance import build_instance
 from tmem.scenario import scenario_from_dict
+from tmem.verify import TABLE3_RAIL
 from tmem.winkler import critical_speed, steady_state_deflection
 
-RAIL = {
-    "mass_per_length_kg_m": 60.64,
-    "EI_Nm2": 6.7557e6,
-    "shear_coefficient": 0.4,
-    "youngs_modulus_Pa": 2.1e11,
-    "poisson_ratio": 0.3,
-    "density_kg_m3": 7850.0,
-}
+RAIL = TABLE3_RAIL
 K_F = 2.0e8  # [N/m^2]
 ZETA = 0.05  # fraction of the critical foundation damping 2 sqrt(k_f rho_A)
 C_F = ZETA * 2.0 * np.sqrt(K_F * RAIL["mass_per_length_kg_m"])  # [N s/m^2]

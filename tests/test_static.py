@@ -28,6 +28,7 @@ from tmem.instance import build_instance, pad_shape
 from tmem.scenario import scenario_from_dict
 from tmem.simulate import run_batch
 from tmem.track import element_position, slot_of
+from tmem.verify import TABLE3_TRACK
 
 LOAD = 1.0e5  # [N]
 SPACING = 0.6  # [m]
@@ -36,29 +37,7 @@ N_REF_SLEEPERS = 121  # independent model: sleepers -60..60, free ends at +-36 m
 
 TRACKS = {
     # Table 3 (Chinese 60 kg/m rail; G A and rho I from E, nu, rho as in paper_4_2_case1.toml)
-    "ballasted": {
-        "kind": "ballasted",
-        "sleeper_spacing_m": SPACING,
-        "pad_stiffness_N_m": 120e6,
-        "pad_damping_Ns_m": 7.5e4,
-        "sleeper_mass_kg": 130.0,
-        "ballast_stiffness_N_m": 180e6,
-        "ballast_damping_Ns_m": 5.88e4,
-        "ballast_mass_kg": 460.0,
-        "subgrade_stiffness_N_m": 120e6,
-        "subgrade_damping_Ns_m": 3.12e4,
-        "ballast_shear_stiffness_N_m": 78e6,
-        "ballast_shear_damping_Ns_m": 8e4,
-        "self_weight": False,
-        "rail": {
-            "mass_per_length_kg_m": 60.64,
-            "EI_Nm2": 6.7557e6,
-            "shear_coefficient": 0.4,
-            "youngs_modulus_Pa": 2.1e11,
-            "poisson_ratio": 0.3,
-            "density_kg_m3": 7850.0,
-        },
-    },
+    "ballasted": {**TABLE3_TRACK, "sleeper_spacing_m": SPACING},
     # Table 1 (G A = 6.2289e8 N, the corrected value of sheng_4_1.toml). Its damping (none in
     # the paper) is sheng_4_1.toml's choice; statics do not depend on it, the quasi-static run
     # needs some so that the start transient dies.

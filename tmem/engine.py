@@ -201,7 +201,7 @@ class BatchEngine:
     @ti.func
     def local_compliance(self, xi, h, EI, kGA):
         """In-element compliance g(xi) of a point force and its derivative dg/dr along the
-        element (r = xi h): tmem.rail.in_element_compliance(_slope), one division."""
+        element (r = xi h): tmem.rail.in_element_compliance_and_slope, one division."""
         c = 12.0 * EI / kGA
         a = xi * h
         b = h - a
@@ -537,8 +537,8 @@ class BatchEngine:
                         self.hist[b, row, 3 * nw + self.nv + k] = valb
                     for r in range(nq):
                         self.hist[b, row, 3 * nw + 2 * self.nv + r] = self.x[b, r]
-                fe = self.ipar[b, IIDX["frame_every"]]
                 if ti.static(self.nfr > 0):
+                    fe = self.ipar[b, IIDX["frame_every"]]
                     if fe > 0 and row % fe == 0 and row // fe < self.nfr and b < self.B:
                         fr = row // fe
                         for k in range(self.n // 2):

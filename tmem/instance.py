@@ -85,9 +85,9 @@ def pad_shape(inst: Instance, r: float) -> tuple[int, np.ndarray, np.ndarray, fl
     rest, and dg/dr there."""
     e, xi = element_position(r, inst.mesh.r_rear, inst.mesh.h, inst.mesh.n_elem)
     ny, dny = rl.deflection_shape(xi, inst.mesh.h, inst.bands.phi)
-    args = (xi, inst.mesh.h, inst.track.rail.EI, inst.track.rail.kappa_GA)
-    g = float(rl.in_element_compliance(*args))
-    return 2 * e, ny, dny, 1.0 / (1.0 + inst.track.k1 * g), float(rl.in_element_compliance_slope(*args))
+    g, dg = rl.in_element_compliance_and_slope(xi, inst.mesh.h, inst.track.rail.EI,
+                                               inst.track.rail.kappa_GA)
+    return 2 * e, ny, dny, 1.0 / (1.0 + inst.track.k1 * float(g)), float(dg)
 
 
 def build_instance(sc: Scenario) -> Instance:

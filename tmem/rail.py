@@ -83,8 +83,8 @@ def shape_functions(xi: np.ndarray, h: float, phi: float):
     return ny, dny, npsi, dnpsi
 
 
-def _compliance(xi, h: float, EI: float, kappa_GA: float):
-    """g(xi) and dg/dr, as one rational function (the engine evaluates the same expression).
+def in_element_compliance_and_slope(xi, h: float, EI: float, kappa_GA: float):
+    """g(xi) and dg/dr (``in_element_compliance`` and ``_slope``), as one rational function (the engine evaluates the same expression).
 
     The element split at a = xi h, b = h - a into two interdependent elements, clamped at
     the outer ends: with c = 12 EI / kappa_GA, A = a (a^2 + c), B = b (b^2 + c), the load
@@ -120,7 +120,7 @@ def in_element_compliance(xi, h: float, EI: float, kappa_GA: float):
     and condensing their clamped ends. Zero at the nodes. A pad force P applied at xi then
     meets the rail at N(xi)^T u - g(xi) P (SPEC section 2, "Point forces inside elements").
     """
-    return _compliance(xi, h, EI, kappa_GA)[0]
+    return in_element_compliance_and_slope(xi, h, EI, kappa_GA)[0]
 
 
 def in_element_compliance_slope(xi, h: float, EI: float, kappa_GA: float):
@@ -133,7 +133,7 @@ def in_element_compliance_slope(xi, h: float, EI: float, kappa_GA: float):
     the pad and smooth as the pad crosses a node, where dN/dr u jumps (the element's shear
     strain is constant per element) and dg/dr = +-1/(kappa G A) jumps with it.
     """
-    return _compliance(xi, h, EI, kappa_GA)[1]
+    return in_element_compliance_and_slope(xi, h, EI, kappa_GA)[1]
 
 
 def deflection_shape(xi: float, h: float, phi: float) -> tuple[np.ndarray, np.ndarray]:

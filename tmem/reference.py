@@ -210,8 +210,8 @@ class _Reference:
             z = snap_to_nodes((idx * tr.sleeper_spacing - s1 - inst.mesh.r_rear) / inst.mesh.h)
             e = np.clip(np.floor(z).astype(int), 0, inst.mesh.n_elem - 1)
             ny, dny, _, _ = rl.shape_functions(z - e, inst.mesh.h, inst.bands.phi)
-            rail_args = (z - e, inst.mesh.h, tr.rail.EI, tr.rail.kappa_GA)
-            g, dg = rl.in_element_compliance(*rail_args), rl.in_element_compliance_slope(*rail_args)
+            g, dg = rl.in_element_compliance_and_slope(z - e, inst.mesh.h, tr.rail.EI,
+                                                       tr.rail.kappa_GA)
             soft = 1.0 / (1.0 + tr.k1 * g - tr.c1 * V * dg)
             d = 2 * e[:, None] + np.arange(4)
             # pad (Eq. 1a/1c): P = k1 (w - y_s) + c1 (dw/dt - v_s) at the rail point
