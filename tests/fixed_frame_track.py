@@ -28,9 +28,18 @@ different method. Nothing here comes from tmem's discretisation or integrators:
   (banded Cholesky), each step solves ``K_eff u = b + N F`` by superposition ``u = u_b + z F``,
   ``z = K_eff^-1 N`` (the four columns of the element under the wheel are cached), and the
   scalar contact equation closes the step exactly (no splitting, no iteration).
+* **Absorbing zones.** The rail is long (``margin`` beyond the run at both ends) and its
+  last ``layer_length`` metres at each end are absorbing zones: a mass-proportional damper
+  ``alpha(x) (rho_A y_t, rho_I psi_t)`` on the rail and ``alpha(x_i) m_s`` on each sleeper,
+  with ``alpha`` rising as the cube of the depth into the zone to ``layer_rate`` at the free
+  ends. In the fixed frame this is plain Rayleigh damping, part of ``C``; the waves that the
+  wheel radiates die there instead of coming back, so a lightly damped or undamped track
+  behaves as an infinite one.
 * **Start.** Static equilibrium of track and wheel at ``x_start``, rail velocities
   ``-V dy/dx`` of that static shape (so the start transient is small); the wheel then runs
-  ``run_in`` before recording starts, as in tmem.
+  ``run_in`` before recording starts, as in tmem. ``roughness_ramp`` [m] fades the
+  roughness in over the first metres of the run (raised cosine), so that it does not
+  start with a jump.
 
 Downward displacement and compressive contact force positive, SI units (as tmem).
 """
@@ -126,9 +135,22 @@ class FixedFrameTrack:
         return e, ny, g
 
 
-def build_track(sc: Scenario, n_per_bay: int, x_lo: float, x_hi: float) -> FixedFrameTrack:
+def zone_rate(x: np.ndarray, x_a: float, x_b: float, length: float, rate: float) -> np.ndarray:
+    """Damping rate [1/s] of the absorbing zones at track points ``x`` (rail from ``x_a`` to
+    ``x_b``): ``rate`` times the cube of the depth into the zone over ``length``."""
+    if length <= 0.0:
+        return np.zeros_like(np.asarray(x, dtype=float))
+    depth = np.clip(np.maximum(x_a + length - x, x - (x_b - length)), 0.0, length)
+    return rate * (depth / length) ** 3
+
+
+def build_track(sc: Scenario, n_per_bay: int, x_lo: float, x_hi: float,
+                layer_length: float = 0.0, layer_rate: float = 0.0) -> FixedFrameTrack:
     """The ``sleeper_spring`` track of ``sc`` with free rail ends at the sleepers just
-    outside [x_lo, x_hi] [m], ``n_per_bay`` elements per sleeper bay."""
+    outside [x_lo - layer_length, x_hi + layer_length] [m], ``n_per_bay`` elements per
+    sleeper bay, absorbing zones of ``layer_length`` [m] and end rate ``layer_rate`` [1/s]
+    at both ends (none by default)."""
+    x_lo, x_hi = x_lo - layer_length, x_hi + layer_length
     tr, rail = sc.track, sc.track.rail
     if tr.kind != "sleeper_spring":
         raise ValueError("the fixed-frame model covers the sleeper_spring track only")
@@ -164,10 +186,22 @@ def build_track(sc: Scenario, n_per_bay: int, x_lo: float, x_hi: float) -> Fixed
         return sp.coo_matrix((np.concatenate(v), (np.concatenate(r), np.concatenate(c))),
                              shape=(N, N)).tocsr()
 
+    C = assemble(0.0 * ke, tr.c1, tr.c2)
+    x_a, x_b = i_lo * Ls, i_hi * Ls
+    if layer_length > 0.0 and layer_rate > 0.0:
+        # absorbing zones: alpha(x) times the consistent mass, element by element (Gauss),
+        # alpha(x_i) m_s on the sleepers
+        xq = x_a + h * (np.arange(n_el)[:, None] + 0.5 * (gx + 1.0)[None, :])  # (n_el, 8)
+        aq = zone_rate(xq, x_a, x_b, layer_length, layer_rate) * wq[None, :]
+        ce = (rail.rho_A * np.einsum("eq,qi,qj->eij", aq, ny_q, ny_q)
+              + rail.rho_I * np.einsum("eq,qi,qj->eij", aq, npsi_q, npsi_q))
+        cs = zone_rate(x_a + Ls * np.arange(n_sl), x_a, x_b, layer_length, layer_rate) * tr.m_s
+        C = C + sp.coo_matrix((np.concatenate([ce.ravel(), cs]),
+                               (np.concatenate([rows, dof_s]), np.concatenate([cols, dof_s]))),
+                              shape=(N, N)).tocsr()
     return FixedFrameTrack(
-        sc=sc, h=h, x_a=i_lo * Ls, n_el=n_el, d_el=d_el, dof_y=dof_y, dof_s=dof_s,
-        K=assemble(ke, tr.k1, tr.k2), M=assemble(me, 0.0, tr.m_s),
-        C=assemble(0.0 * ke, tr.c1, tr.c2))
+        sc=sc, h=h, x_a=x_a, n_el=n_el, d_el=d_el, dof_y=dof_y, dof_s=dof_s,
+        K=assemble(ke, tr.k1, tr.k2), M=assemble(me, 0.0, tr.m_s), C=C)
 
 
 def static_deflection(track: FixedFrameTrack, load: float, x: float,
@@ -193,13 +227,16 @@ class FixedFrameResult:
 
 
 def run_fixed_frame(sc: Scenario, n_per_bay: int, dt: float, *, run_in: float, passage: float,
-                    start: float = 0.0, margin: float = 9.0, correction: bool = True
-                    ) -> FixedFrameResult:
+                    start: float = 0.0, margin: float = 9.0, correction: bool = True,
+                    layer_length: float = 0.0, layer_rate: float = 0.0,
+                    roughness_ramp: float = 0.0) -> FixedFrameResult:
     """The wheel of ``sc`` (kind "wheel" without a sprung mass, linear contact, sine or no
     roughness) runs at ``sc.speed`` from ``x = start - run_in`` to ``start + passage`` over
-    the ``sleeper_spring`` track of ``sc``, whose free rail ends lie ``margin`` [m] beyond
-    both. Every step from ``start`` on is recorded. ``n_per_bay`` elements per sleeper bay,
-    time step ``dt`` [s]; ``correction`` adds the local in-element compliance at the wheel."""
+    the ``sleeper_spring`` track of ``sc``, whose rail extends ``margin`` [m] beyond both,
+    plus absorbing zones of ``layer_length`` [m] (end rate ``layer_rate`` [1/s]) at its free
+    ends. Every step from ``start`` on is recorded. ``n_per_bay`` elements per sleeper bay,
+    time step ``dt`` [s]; ``correction`` adds the local in-element compliance at the wheel;
+    ``roughness_ramp`` [m] fades the roughness in from the start of the run."""
     tr, veh, con, irr = sc.track, sc.vehicle, sc.contact, sc.irregularity
     if veh.kind != "wheel" or veh.sprung_mass > 0:
         raise ValueError("the fixed-frame model covers a single unsprung wheel only")
@@ -209,7 +246,8 @@ def run_fixed_frame(sc: Scenario, n_per_bay: int, dt: float, *, run_in: float, p
     amp = irr.amplitude if irr.kind == "sine" else 0.0
     lam = irr.wavelength if irr.kind == "sine" else 1.0
     x0 = start - run_in
-    trk = build_track(sc, n_per_bay, x0 - margin, start + passage + margin)
+    trk = build_track(sc, n_per_bay, x0 - margin, start + passage + margin, layer_length,
+                      layer_rate)
     N, d_el, M, C = trk.n_dof, trk.d_el, trk.M, trk.C
 
     # Newmark average acceleration (gamma 1/2, beta 1/4), displacement form. K_eff is
@@ -237,6 +275,9 @@ def run_fixed_frame(sc: Scenario, n_per_bay: int, dt: float, *, run_in: float, p
     xw_all = x0 + V * dt * np.arange(n_total + 1)
     e_all, ny_all, g_all = trk.locate(xw_all, correction)
     r_all = amp * np.sin(2.0 * np.pi * xw_all / lam)
+    if roughness_ramp > 0.0:
+        ramp = np.clip((xw_all - x0) / roughness_ramp, 0.0, 1.0)
+        r_all *= 0.5 - 0.5 * np.cos(np.pi * ramp)
 
     # static start: K u = N^T P, the wheel on its contact spring
     e, ny = e_all[0], ny_all[0]

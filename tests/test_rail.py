@@ -140,3 +140,28 @@ def test_pad_point_rate_is_continuous_as_a_pad_crosses_a_node(h):
     assert abs(slope_w_ahead - slope_w_behind) < 1e-4 * scale
     assert abs(rate_ahead - rate_behind) < 1e-9 * scale
     assert abs(rate_ahead - slope_w_ahead) < 1e-4 * scale
+
+
+def test_absorbing_layers_are_graded_mass_proportional_damping():
+    """The layers' damping matrix is alpha(r) times the rail's mass density, nowhere else: a
+    uniform translation y = 1 (exactly representable: Ny sums to 1, Npsi to 0) dissipates like
+    a mass rho_A over the layers, int alpha rho_A dr = rho_A alpha_max L / 4 per layer (cubic
+    grading); the convective part Ad vanishes on it (no gradient); both are zero in the
+    rows between the layers; alpha rises from 0 at the layers' inner edges to alpha_max at
+    the clamped ends."""
+    mesh = rl.make_mesh(0.2, np.array([0.0, 2.4]), 5.0, 5.0, 6.0, 15000.0)
+    assert mesh.n_layer == 30 and mesh.layer_length == pytest.approx(6.0)
+    b = rl.rail_bands(RAIL, mesh)
+    A, Ad = rl.band_to_dense(b.A), rl.band_to_dense(b.Ad)
+    y = np.zeros(mesh.n_dof)
+    y[0::2] = 1.0
+    assert y @ A @ y == pytest.approx(2 * RAIL.rho_A * 15000.0 * 6.0 / 4, rel=1e-12)
+    assert np.abs(Ad @ y).max() < 1e-9 * np.abs(A @ y).max()
+    inner = slice(2 * mesh.n_layer + 2, mesh.n_dof - 2 * mesh.n_layer - 2)
+    assert not A[inner].any() and not Ad[inner].any()
+    r = mesh.node_r()
+    alpha = mesh.damping_rate(r)
+    assert alpha[0] == alpha[-1] == 15000.0
+    assert alpha[mesh.n_layer] == alpha[-1 - mesh.n_layer] == 0.0
+    assert np.all(np.diff(alpha[: mesh.n_layer + 1]) < 0)
+    assert rl.make_mesh(0.2, np.zeros(1), 5.0, 5.0).n_layer == 0  # no layer unless asked

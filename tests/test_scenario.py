@@ -243,6 +243,10 @@ def test_int_accepted_for_float():
         ("numerics.record_every=0", "numerics.record_every", "must be >= 1"),
         ("speed_kmh=0", "speed_kmh", "must be > 0"),
         ("speed_kmh=nan", "speed_kmh", "must be finite"),
+        ("numerics.absorbing_length_m=-1", "numerics.absorbing_length_m", "must be >= 0"),
+        ("numerics.absorbing_rate_per_s=-5", "numerics.absorbing_rate_per_s", "must be >= 0"),
+        ("numerics.absorbing_length_m=0.5", "numerics.absorbing_length_m",
+         "shorter than four elements"),
     ],
 )
 def test_non_positive_values(override: str, key: str, message: str):
@@ -251,6 +255,22 @@ def test_non_positive_values(override: str, key: str, message: str):
     err = _error(overrides=[override])
     assert (err.key, err.file) == (key, "--set")
     assert message in err.message
+
+
+def test_absorbing_layers_are_on_by_default_recorded_and_can_be_turned_off():
+    """The absorbing layers are on by default (6 m, 15000 /s), their keys are recorded with the
+    resolved numerics (what outputs write), and either key at 0 turns them off: the mesh then
+    ends at length_ahead_m / length_behind_m as before."""
+    from tmem.instance import build_instance
+
+    sc, resolved = load_scenario(CASE1)
+    assert resolved["numerics"]["absorbing_length_m"] == sc.numerics.absorbing_length > 0
+    assert resolved["numerics"]["absorbing_rate_per_s"] == sc.numerics.absorbing_rate > 0
+    on = build_instance(sc).mesh
+    for off in ("numerics.absorbing_length_m=0", "numerics.absorbing_rate_per_s=0"):
+        mesh = build_instance(load_scenario(CASE1, [off])[0]).mesh
+        assert mesh.n_layer == 0 and mesh.n_elem == on.n_elem - 2 * on.n_layer
+    assert on.n_layer * on.h == pytest.approx(sc.numerics.absorbing_length)
 
 
 def test_shear_coupling_may_be_zero():

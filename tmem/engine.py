@@ -46,7 +46,8 @@ SLOT_OFFSET = 1 << 20
 NODE_SNAP = 1e-7  # = tmem.track.NODE_SNAP
 
 PARAMS = ("dt V h phi r_rear r_front Ls k1 c1 k2 c2 k3 c3 kbs cbs ms_inv mb_inv gs gb sw cf "
-          "yr_far ys_far yb_far a0 a1 a2 a3 a4 a5 a6 a7 G kH amp lam s_init EI kGA inv_h cphi").split()
+          "yr_far ys_far yb_far a0 a1 a2 a3 a4 a5 a6 a7 G kH amp lam s_init EI kGA inv_h cphi "
+          "lay_len lay_rate lay_pow").split()
 IPARAMS = ("contact nvoid n_elem sleepers tensionless rec_start rec_every hi_prev n_total "
            "diverged frame_every").split()
 PIDX = {k: i for i, k in enumerate(PARAMS)}
@@ -97,14 +98,15 @@ class BatchEngine:
     ends (row p of the matrix is row p + HB of a padded field), so band loops need no tests.
     """
 
-    def __init__(self, B, n, ns, nq, nw, nv, nrec, winkler, nfr=0):
+    def __init__(self, B, n, ns, nq, nw, nv, nrec, winkler, nfr=0, layer=False):
         init()
         G = n_groups(B)
         Bp = G * LANES
         nd = nq + nw
         nv1 = max(nv, 1)
         nch = 3 * nw + 2 * nv1 + nq
-        self.shape = (B, n, ns, nq, nw, nv, nrec, winkler, nfr)
+        self.shape = (B, n, ns, nq, nw, nv, nrec, winkler, nfr, layer)
+        self.layer = int(bool(layer))
         self.B, self.G, self.Bp = B, G, Bp
         self.n, self.ns, self.nq, self.nw, self.nd, self.nv, self.nch = n, ns, nq, nw, nd, nv1, nch
         self.winkler = int(bool(winkler))
@@ -114,6 +116,7 @@ class BatchEngine:
         self.Mb = ti.field(f64, shape=(n, NB))
         self.Gb = ti.field(f64, shape=(n, NB))
         self.Wb = ti.field(f64, shape=(n, NB))
+        self.Ab = ti.field(f64, shape=(n, NB))  # absorbing layers (tmem.rail.layer_bands)
         self.grav = ti.field(f64, shape=n)
         self.fixed = ti.field(i32, shape=n)
         self.wdof = ti.field(i32, shape=nw)
@@ -231,6 +234,18 @@ class BatchEngine:
             if d > gap:
                 f = ti.max(0.0, phi * (k2 * (d - gap) + c2 * dd))
         return f
+
+    @ti.func
+    def layer_rate(self, b, r):
+        """Absorbing-layer damping rate alpha(r) [1/s] (tmem.rail.absorbing_rate)."""
+        L = self.par[b, PIDX["lay_len"]]
+        depth = ti.max(ti.max(self.par[b, PIDX["r_rear"]] + L - r,
+                              r - (self.par[b, PIDX["r_front"]] - L)), 0.0)
+        alpha = 0.0
+        if depth > 0.0:
+            alpha = self.par[b, PIDX["lay_rate"]] * ti.pow(ti.min(depth / L, 1.0),
+                                                           self.par[b, PIDX["lay_pow"]])
+        return alpha
 
     @ti.func
     def contact_solve(self, c, s, G, kH, kind, F0):
@@ -444,6 +459,7 @@ class BatchEngine:
         cbs = self.par[b, PIDX["cbs"]]
         ms_inv = self.par[b, PIDX["ms_inv"]]
         mb_inv = self.par[b, PIDX["mb_inv"]]
+        Ls = self.par[b, PIDX["Ls"]]
         gs = self.par[b, PIDX["gs"]]
         gb = self.par[b, PIDX["gb"]]
         yb_far = self.par[b, PIDX["yb_far"]]
@@ -478,10 +494,19 @@ class BatchEngine:
             sl = slr
         sl = self.slot(lo)
         for i in range(lo, hi + 1):
-            self.vs[b, sl] = self.vs[b, sl] + 0.5 * dt * (self.as_[b, sl] + self.asn[b, sl])
-            self.as_[b, sl] = self.asn[b, sl]
-            self.vb[b, sl] = self.vb[b, sl] + 0.5 * dt * (self.ab[b, sl] + self.abn[b, sl])
-            self.ab[b, sl] = self.abn[b, sl]
+            # in an absorbing layer the sleeper and the ballast mass are damped at the rail's
+            # rate alpha too (mass-proportional, tmem.rail), trapezoidal in the new velocity:
+            # v1 = v0 + dt/2 (a0 + a* - alpha v1), stable for any alpha dt
+            alpha = 0.0
+            if ti.static(self.layer):
+                alpha = self.layer_rate(b, i * Ls - s1)
+            q = 1.0 / (1.0 + 0.5 * dt * alpha)
+            vs1 = (self.vs[b, sl] + 0.5 * dt * (self.as_[b, sl] + self.asn[b, sl])) * q
+            self.vs[b, sl] = vs1
+            self.as_[b, sl] = self.asn[b, sl] - alpha * vs1
+            vb1 = (self.vb[b, sl] + 0.5 * dt * (self.ab[b, sl] + self.abn[b, sl])) * q
+            self.vb[b, sl] = vb1
+            self.ab[b, sl] = self.abn[b, sl] - alpha * vb1
             sl += 1
             if sl == ns:
                 sl = 0
@@ -578,6 +603,8 @@ class BatchEngine:
                 acc += self.Mb[p, j] * self.w1[g, p + j] + (self.Gb[p, j] * gyro) * self.w2[g, p + j]
                 if ti.static(self.winkler):
                     acc += (self.Wb[p, j] * cfv) * self.w2[g, p + j]
+                if ti.static(self.layer):
+                    acc += self.Ab[p, j] * self.w2[g, p + j]
             if self.fixed[p] != 0:
                 acc = ti.Vector([0.0] * LANES)
             yy = acc - self.LU[g, p, 2] * y1 - self.LU[g, p, 1] * y2 - self.LU[g, p, 0] * y3

@@ -93,7 +93,7 @@ def pad_shape(inst: Instance, r: float) -> tuple[int, np.ndarray, np.ndarray, fl
 def build_instance(sc: Scenario) -> Instance:
     num = sc.numerics
     veh = vehicle_system(sc.vehicle)
-    mesh = rl.make_mesh(num.element_length, veh.wheel_offsets, num.length_ahead, num.length_behind)
+    mesh = rl.mesh_for(num, veh.wheel_offsets)
     bands = _rail_bands(sc.track.rail, mesh)
     speed = sc.speed
     s_init = num.start - num.run_in
@@ -240,7 +240,7 @@ def _solve_static(inst: Instance, lo: int, hi: int) -> _StaticState:
         pv = tr.c1 * soft * (dg * p0 - sr)
         rv[d : d + 4] -= ny * pv
         as_v[s] = pv / tr.m_s
-    rv += cf * rl.band_matvec(bands.Wd, u)
+    rv += cf * rl.band_matvec(bands.Wd, u) + rl.band_matvec(bands.Ad, u)  # dampers fixed to x
     rv2 = rl.band_matvec(bands.Kc, u)
     Mlu = _mass_factor(bands, mesh)
     rhs = np.stack([rv, rv2])

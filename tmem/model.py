@@ -157,7 +157,9 @@ class Numerics:
 
     The front wheel starts at ``x = start - run_in``, drives ``run_in`` (not recorded, the
     start transient dies out) and then ``passage`` (recorded). The truncated rail spans
-    ``length_ahead`` in front of the front wheel and ``length_behind`` behind the last one.
+    ``length_ahead`` in front of the front wheel and ``length_behind`` behind the last one,
+    and beyond each of its ends an absorbing layer of ``absorbing_length`` whose damping rate
+    rises to ``absorbing_rate`` at the clamped ends (``tmem.rail``).
     """
 
     dt: float = 2.0e-5  # [s]
@@ -170,6 +172,8 @@ class Numerics:
     record_every: int = 1  # record one step in this many
     newmark_gamma: float = 0.5
     newmark_beta: float = 0.25
+    absorbing_length: float = 6.0  # [m], each absorbing layer, beyond length_ahead/behind
+    absorbing_rate: float = 15000.0  # [1/s], the layers' damping rate at the clamped ends
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,40 @@ convective part of its damper, -c_f V Wd, to K, with W = int Ny Ny^T, Wd = int N
 
 Global DOFs are node-ordered [y_0, psi_0, y_1, psi_1, ...]; every global matrix is banded with
 half-bandwidth 3 and stored as ``band[p, 3 + q - p] = A[p, q]``, shape (n_dof, 7).
+
+Absorbing layers. The truncated segment stands for an infinite track, but its clamped ends
+reflect every wave that reaches them; where the track is lightly damped the reflections build
+standing waves and the contact force becomes a property of the cut. So the outermost
+``absorbing_length`` of the mesh at each end is an absorbing layer: a damper fixed to the track
+(like the Winkler damper above, it sees the rail's velocity relative to the track,
+dy/dt|x = y_t - V y_r), mass-proportional,
+
+    f = -alpha(r) (rho_A dy/dt|x, rho_I dpsi/dt|x),   alpha = alpha_max (depth / L)^3,
+
+rising from zero at the layer's inner edge to alpha_max at the clamped end, and the same rate
+damps the sleepers and ballast masses inside the layer (their velocities are already those
+relative to the track). It adds A = int alpha (rho_A Ny Ny^T + rho_I Npsi Npsi^T) to C and its
+convective part -V Ad (Ad = int alpha (rho_A Ny Ny'^T + rho_I Npsi Npsi'^T)) to K; the moving
+frame's own convective terms (-2 V G, -V^2 Kc) are unchanged. Why this and not the others:
+
+* a damper fixed to the track dissipates energy of every wave (any frequency seen from the
+  track) and none of the steady state in statics, so the static equilibrium (at V = 0) is
+  exact and the layer's force in the steady moving state, alpha rho_A V y_r, acts only where
+  the deflection basin has decayed to nothing;
+* mass-proportional damping slows all wave components at the same rate alpha / 2 in time, so
+  with group velocities of 10^2-10^3 m/s a few metres of layer take out the bending waves of
+  the roughness band (0.1-5 kHz) on the way in and out; the cubic grading keeps the impedance
+  change per wavelength small, which is what reflects at the layer's edge;
+* dashpot boundaries are exact for one wave type and frequency only (Timoshenko rails on
+  discrete supports are dispersive, with two branches), and a perfectly matched layer in the
+  moving coordinate would need complex coordinate stretching of the convective terms and
+  auxiliary fields for the sleepers: more state per instance for no measured gain.
+
+The rail part is implicit (in the Newmark effective matrix), the sleepers' and ballast masses'
+part trapezoidal in their new velocity, so no alpha makes the step unstable. Default 6 m and
+15000 /s: the receptance at the wheel of a lightly damped track is within 2 % of the infinite
+track's from 100 Hz to 5 kHz, and a pulse loses more than 99 % of its energy to the layers
+(docs/absorbing_ends.md, tests/test_absorbing_ends.py).
 """
 
 from __future__ import annotations
@@ -28,7 +62,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model import Rail
+from .model import Numerics, Rail
 
 HALF_BAND = 3
 BAND = 2 * HALF_BAND + 1
@@ -206,6 +240,22 @@ def band_to_dense(band: np.ndarray) -> np.ndarray:
     return a
 
 
+def band_to_sparse(band: np.ndarray):
+    """Band storage (n, 7) -> scipy CSR matrix (n, n)."""
+    import scipy.sparse as sp
+
+    n = band.shape[0]
+    rows, cols, vals = [], [], []
+    for j in range(BAND):
+        off = j - HALF_BAND
+        p = np.arange(max(0, -off), min(n, n - off))
+        rows.append(p)
+        cols.append(p + off)
+        vals.append(band[p, j])
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(n, n))
+
+
 def band_matvec(band: np.ndarray, x: np.ndarray) -> np.ndarray:
     """y = A x for band storage; ``x`` shape (..., n)."""
     n = band.shape[0]
@@ -226,12 +276,19 @@ class RailMesh:
     the convective damping -2 V G is skew only up to the boundary terms [w rho_I psi_t] at
     the ends; with the rotation left free they act as a negative damper of V rho_I on the
     front rotation, a spurious mode that grows with speed.
+
+    The outermost ``n_layer`` elements at each end form the absorbing layers (``damping_rate``;
+    the module docstring says why): the segment stands for an infinite track, so the waves
+    that leave the loaded zone must die there instead of coming back from the clamped ends.
     """
 
     h: float
     n_elem: int
     r_rear: float  # [m], r of node 0 (negative: behind the front wheel)
     wheel_nodes: tuple[int, ...]
+    n_layer: int = 0  # elements in each absorbing layer
+    layer_rate: float = 0.0  # [1/s], damping rate alpha at the clamped ends
+    layer_power: float = 3.0  # alpha grows as (depth into the layer / layer length)^power
 
     @property
     def n_nodes(self) -> int:
@@ -246,24 +303,59 @@ class RailMesh:
         return self.r_rear + self.n_elem * self.h
 
     @property
+    def layer_length(self) -> float:
+        return self.n_layer * self.h
+
+    @property
     def fixed_dofs(self) -> tuple[int, int, int, int]:
         return (0, 1, self.n_dof - 2, self.n_dof - 1)
 
     def node_r(self) -> np.ndarray:
         return self.r_rear + self.h * np.arange(self.n_nodes)
 
+    def damping_rate(self, r):
+        """Absorbing-layer damping rate alpha(r) [1/s] at moving coordinates ``r`` [m]
+        (``absorbing_rate``)."""
+        return absorbing_rate(r, self.r_rear, self.r_front, self.layer_length,
+                              self.layer_rate, self.layer_power)
 
-def make_mesh(h: float, wheel_offsets: np.ndarray, length_ahead: float, length_behind: float) -> RailMesh:
+
+def absorbing_rate(r, r_rear: float, r_front: float, length: float, rate: float,
+                   power: float):
+    """alpha(r) [1/s] of the absorbing layers: zero between them, alpha_max (depth / L)^p
+    inside, depth [m] measured from the layer's inner edge towards the clamped end, L the
+    layer length. ``r`` [m] scalar or array; the engine evaluates the same formula."""
+    r = np.asarray(r, dtype=float)
+    if length <= 0.0 or rate == 0.0:
+        return np.zeros_like(r)
+    depth = np.maximum(np.maximum(r_rear + length - r, r - (r_front - length)), 0.0)
+    return rate * np.minimum(depth / length, 1.0) ** power
+
+
+def make_mesh(h: float, wheel_offsets: np.ndarray, length_ahead: float, length_behind: float,
+              layer_length: float = 0.0, layer_rate: float = 0.0,
+              layer_power: float = 3.0) -> RailMesh:
     """Mesh from the front wheel (r = 0) ``length_ahead`` forward and from the last wheel
-    ``length_behind`` backward, rounded up to whole elements; wheels on nodes."""
-    n_ahead = int(np.ceil(length_ahead / h - 1e-9))
+    ``length_behind`` backward, rounded up to whole elements, plus an absorbing layer of
+    ``layer_length`` [m] (rounded up to whole elements) beyond each, whose damping rate rises
+    to ``layer_rate`` [1/s] at the clamped ends; wheels on nodes."""
+    n_layer = int(np.ceil(layer_length / h - 1e-9)) if layer_length > 0 and layer_rate > 0 else 0
+    n_ahead = int(np.ceil(length_ahead / h - 1e-9)) + n_layer
     span = float(np.max(wheel_offsets)) if len(wheel_offsets) else 0.0
     n_span = int(round(span / h))
-    n_behind = int(np.ceil(length_behind / h - 1e-9))
+    n_behind = int(np.ceil(length_behind / h - 1e-9)) + n_layer
     n_elem = n_behind + n_span + n_ahead
     r_rear = -(n_behind + n_span) * h
     nodes = tuple(int(round((-off - r_rear) / h)) for off in wheel_offsets)
-    return RailMesh(h=h, n_elem=n_elem, r_rear=r_rear, wheel_nodes=nodes)
+    return RailMesh(h=h, n_elem=n_elem, r_rear=r_rear, wheel_nodes=nodes, n_layer=n_layer,
+                    layer_rate=float(layer_rate) if n_layer else 0.0,
+                    layer_power=float(layer_power) if n_layer else 3.0)
+
+
+def mesh_for(numerics: Numerics, wheel_offsets: np.ndarray) -> RailMesh:
+    """The moving mesh that ``numerics`` asks for (element length, segment, absorbing layers)."""
+    return make_mesh(numerics.element_length, wheel_offsets, numerics.length_ahead,
+                     numerics.length_behind, numerics.absorbing_length, numerics.absorbing_rate)
 
 
 @dataclass(frozen=True)
@@ -271,8 +363,11 @@ class RailBands:
     """Global band matrices of the moving rail, speed-independent parts (shape (n_dof, 7)).
 
     For speed V and Winkler coefficients k_f, c_f:
-        C(V) = -2 V G + c_f W,      K(V) = K - V^2 Kc + k_f W - c_f V Wd
-    ``gravity`` [N per (m/s^2)] is the consistent nodal load of the rail weight per unit g.
+        C(V) = -2 V G + c_f W + A,      K(V) = K - V^2 Kc + k_f W - c_f V Wd - V Ad
+    A and Ad are the absorbing layers' damping (``layer_bands``): like the Winkler damper,
+    a damper fixed to the track sees dy/dt|x = y_t - V y_r, whose convective part is a
+    stiffness. ``gravity`` [N per (m/s^2)] is the consistent nodal load of the rail weight
+    per unit g.
     """
 
     M: np.ndarray
@@ -283,12 +378,15 @@ class RailBands:
     Wd: np.ndarray
     gravity: np.ndarray  # shape (n_dof,)
     phi: float
+    A: np.ndarray  # absorbing-layer damping int alpha (rho_A Ny Ny^T + rho_I Npsi Npsi^T)
+    Ad: np.ndarray  # its convective part int alpha (rho_A Ny Ny'^T + rho_I Npsi Npsi'^T)
 
     def damping(self, speed: float, c_f: float = 0.0) -> np.ndarray:
-        return -2.0 * speed * self.G + c_f * self.W
+        return -2.0 * speed * self.G + c_f * self.W + self.A
 
     def stiffness(self, speed: float, k_f: float = 0.0, c_f: float = 0.0) -> np.ndarray:
-        return self.K - speed * speed * self.Kc + k_f * self.W - c_f * speed * self.Wd
+        return (self.K - speed * speed * self.Kc + k_f * self.W - c_f * speed * self.Wd
+                - speed * self.Ad)
 
 
 def rail_bands(rail: Rail, mesh: RailMesh) -> RailBands:
@@ -297,6 +395,7 @@ def rail_bands(rail: Rail, mesh: RailMesh) -> RailBands:
     grav = np.zeros(mesh.n_dof)
     for e in range(ne):
         grav[2 * e : 2 * e + 4] += rail.rho_A * em.load
+    A, Ad = layer_bands(rail, mesh)
     return RailBands(
         M=assemble_band(em.M, ne),
         K=assemble_band(em.K, ne),
@@ -306,7 +405,40 @@ def rail_bands(rail: Rail, mesh: RailMesh) -> RailBands:
         Wd=assemble_band(em.Wd, ne),
         gravity=grav,
         phi=em.phi,
+        A=A,
+        Ad=Ad,
     )
+
+
+def layer_bands(rail: Rail, mesh: RailMesh) -> tuple[np.ndarray, np.ndarray]:
+    """Band matrices (n_dof, 7) of the absorbing layers' mass-proportional damping, alpha(r)
+    times the rail's mass density, acting on the rail's velocity relative to the track:
+    A = int alpha (rho_A Ny Ny^T + rho_I Npsi Npsi^T) and
+    Ad = int alpha (rho_A Ny Ny'^T + rho_I Npsi Npsi'^T), per element by 8-point Gauss
+    (exact: alpha is a polynomial of degree <= 9 inside each layer element, the layers
+    ending on nodes). Zero outside the layers."""
+    A = np.zeros((mesh.n_dof, BAND))
+    Ad = np.zeros((mesh.n_dof, BAND))
+    if mesh.n_layer == 0:
+        return A, Ad
+    phi = 12.0 * rail.EI / (rail.kappa_GA * mesh.h * mesh.h)
+    gx, gw = np.polynomial.legendre.leggauss(8)
+    xi = 0.5 * (gx + 1.0)
+    ny, dny, npsi, dnpsi = shape_functions(xi, mesh.h, phi)
+    layer = list(range(mesh.n_layer)) + list(range(mesh.n_elem - mesh.n_layer, mesh.n_elem))
+    for e in layer:
+        r = mesh.r_rear + (e + xi) * mesh.h
+        w = 0.5 * mesh.h * gw * mesh.damping_rate(r)
+        ae = (rail.rho_A * np.einsum("q,qi,qj->ij", w, ny, ny)
+              + rail.rho_I * np.einsum("q,qi,qj->ij", w, npsi, npsi))
+        ade = (rail.rho_A * np.einsum("q,qi,qj->ij", w, ny, dny)
+               + rail.rho_I * np.einsum("q,qi,qj->ij", w, npsi, dnpsi))
+        d = 2 * e
+        for a in range(4):
+            for b in range(4):
+                A[d + a, HALF_BAND + b - a] += ae[a, b]
+                Ad[d + a, HALF_BAND + b - a] += ade[a, b]
+    return A, Ad
 
 
 def apply_fixed(band: np.ndarray, fixed: tuple[int, ...], diag: float = 1.0) -> np.ndarray:

@@ -295,13 +295,11 @@ class _Tree:
                     f"every = {every}: the result holds frames every {step} recorded rows, so "
                     f"every must be a multiple of {step} (or None); run with frame_every = "
                     "frame_every_for(scenario, every)")
-        from .rail import make_mesh
+        from .rail import mesh_for
         from .vehicle import vehicle_system
 
         self.veh = vehicle_system(sc.vehicle)
-        num = sc.numerics
-        self.mesh = make_mesh(num.element_length, self.veh.wheel_offsets, num.length_ahead,
-                              num.length_behind)
+        self.mesh = mesh_for(sc.numerics, self.veh.wheel_offsets)
         q = np.asarray(result.vehicle_upper, dtype=float)
         self.q = q if q.ndim == 2 and q.shape[1] and q.shape[0] == self.n else None
 

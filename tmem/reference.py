@@ -24,19 +24,6 @@ from .results import RunResult
 from .track import SLOT_OFFSET, sleepers_in_segment, snap_to_nodes
 
 
-def _band_to_sparse(band: np.ndarray) -> sp.csr_matrix:
-    n = band.shape[0]
-    rows, cols, vals = [], [], []
-    for j in range(rl.BAND):
-        off = j - rl.HALF_BAND
-        p = np.arange(max(0, -off), min(n, n - off))
-        rows.append(p)
-        cols.append(p + off)
-        vals.append(band[p, j])
-    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                         shape=(n, n))
-
-
 def run_reference(scenario: Scenario, gamma: float = 0.5, beta: float = 0.25,
                   newton_tol: float = 1e-10, max_newton: int = 30,
                   max_steps: int | None = None) -> RunResult:
@@ -64,9 +51,9 @@ class _Reference:
         M = sp.lil_matrix((N, N))
         C = sp.lil_matrix((N, N))
         K = sp.lil_matrix((N, N))
-        M[:n, :n] = _band_to_sparse(inst.bands.M)
-        C[:n, :n] = _band_to_sparse(Cr)
-        K[:n, :n] = _band_to_sparse(Kr)
+        M[:n, :n] = rl.band_to_sparse(inst.bands.M)
+        C[:n, :n] = rl.band_to_sparse(Cr)
+        K[:n, :n] = rl.band_to_sparse(Kr)
         v0 = self.iV
         M[v0:, v0:] = np.diag(veh.mass) if not veh.prescribed else np.eye(veh.n_dof)
         C[v0:, v0:] = veh.C
@@ -237,10 +224,12 @@ class _Reference:
             on = (dd > gap) & (f_try > 0)
             f = np.where(tl, np.where(on, f_try, 0.0), f)
             kt = np.where(tl & ~on, 0.0, kt)
-            res[js] += f - sw * tr.m_s + tr.m_s * a[js]
+            # absorbing layers: sleeper and ballast mass damped at the rail's rate alpha
+            alpha = inst.mesh.damping_rate(idx * tr.sleeper_spacing - s1)
+            res[js] += f - sw * tr.m_s + tr.m_s * (a[js] + alpha * v[js])
             rows += [js, js]
             cols += [js, jb]
-            vals += [kt + a0 * tr.m_s, -kt]
+            vals += [kt + (a0 + a1 * alpha) * tr.m_s, -kt]
             if self.ballasted:
                 left, right = idx > lo, idx < hi
                 jl = iB + (idx - 1 + SLOT_OFFSET * ns) % ns
@@ -250,11 +239,12 @@ class _Reference:
                 yb, vb = x[jb], v[jb]
                 # Eq. 1d
                 res[jb] += (-f + tr.k3 * yb + tr.c3 * vb + tr.k_bs * (2 * yb - ybl - ybr)
-                            + tr.c_bs * (2 * vb - vbl - vbr) - sw * tr.m_b + tr.m_b * a[jb])
+                            + tr.c_bs * (2 * vb - vbl - vbr) - sw * tr.m_b
+                            + tr.m_b * (a[jb] + alpha * vb))
                 ks = tr.k_bs + a1 * tr.c_bs
                 rows += [jb, jb, jb[left], jb[right]]
                 cols += [jb, js, jl[left], jr[right]]
-                vals += [kt + tr.k3 + a1 * tr.c3 + a0 * tr.m_b + 2 * ks, -kt,
+                vals += [kt + tr.k3 + a1 * tr.c3 + (a0 + a1 * alpha) * tr.m_b + 2 * ks, -kt,
                          np.full(left.sum(), -ks), np.full(right.sum(), -ks)]
         F, kc = self.contact(x, s1)
         dj = self.wdofs

@@ -146,6 +146,13 @@ _NUMERICS_FIELDS = {
     "record_every": ("record_every", 1),
     "newmark_gamma": ("newmark_gamma", 0.5),
     "newmark_beta": ("newmark_beta", 0.25),
+    # absorbing layers beyond both ends of the truncated segment (tmem.rail): 6 m whose damping
+    # rate rises to 15000 /s. Measured on the lightly damped section 4.1 track: the 2 kHz
+    # contact-force amplitude then changes by < 0.1 % between segment half-lengths 4.5 and 18 m
+    # (it changed by 50 % without), and the receptance at the wheel is within 2 % of an infinite
+    # track's from 100 Hz to 5 kHz (docs/absorbing_ends.md). 0 for either turns them off.
+    "absorbing_length_m": ("absorbing_length", 6.0),
+    "absorbing_rate_per_s": ("absorbing_rate", 15000.0),
 }
 
 _TOP_KEYS = [
@@ -436,6 +443,8 @@ def _read_numerics(table: _Table) -> tuple[Numerics, dict]:
             fields[field_name] = table.number(name, default, _non_negative)
         elif name == "start_m":
             fields[field_name] = table.number(name, default, _any)
+        elif name in ("absorbing_length_m", "absorbing_rate_per_s"):
+            fields[field_name] = table.number(name, default, _non_negative)
         else:
             fields[field_name] = table.number(name, default)
     return Numerics(**fields), dict(table.resolved)
@@ -475,6 +484,14 @@ def _cross_check(sc: Scenario, speed_key: str, fail) -> None:
     # The run starts from static equilibrium on fully supported track at x = start - run_in,
     # so every void must still be ahead of the truncated segment then; the front wheel must
     # meet it after recording begins and the last wheel must pass it before recording ends.
+    if num.absorbing_length > 0 and num.absorbing_rate > 0 and num.absorbing_length < 4 * h * (1 - 1e-9):
+        raise fail(
+            "numerics.absorbing_length_m",
+            f"{num.absorbing_length:g} m is shorter than four elements ({4 * h:g} m): an absorbing "
+            "layer needs room to grade its damping (0 turns the layers off)",
+        )
+    # (a void may lie in the absorbing layer ahead: the static start includes it exactly, and
+    # the layer is far from the wheels and damped)
     segment_front = num.start - num.run_in + num.length_ahead
     last_start = num.start + num.passage - wheelbase
     for k, void in enumerate(sc.voids):

@@ -98,7 +98,8 @@ def _pack(inst: Instance) -> tuple[dict, dict]:
         amp=irr.amplitude if irr.kind == "sine" else 0.0,
         lam=irr.wavelength if irr.kind == "sine" else 1.0, s_init=inst.s_init,
         EI=tr.rail.EI, kGA=tr.rail.kappa_GA, inv_h=1.0 / inst.mesh.h,
-        cphi=1.0 / (1.0 + inst.bands.phi), **{
+        cphi=1.0 / (1.0 + inst.bands.phi), lay_len=inst.mesh.layer_length,
+        lay_rate=inst.mesh.layer_rate, lay_pow=inst.mesh.layer_power, **{
             k: c[k] for k in ("a0", "a1", "a2", "a3", "a4", "a5", "a6", "a7")},
     )
     contact = (CONTACT_PRESCRIBED if inst.vehicle.prescribed else
@@ -155,13 +156,14 @@ def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int
     nrec = _capacity(nrec, 1) if nrec else 0
     winkler = first.scenario.track.kind == "winkler"
     nfr = _capacity((nrec - 1) // frame_every + 1, 1) if frame_every and nrec else 0
-    eng = _engine((cap, n, ns, nq, nw, nv, nrec, winkler, nfr))
+    eng = _engine((cap, n, ns, nq, nw, nv, nrec, winkler, nfr, first.mesh.n_layer > 0))
     nd, nv1 = eng.nd, eng.nv
 
     b = first.bands
     eng.Mb.from_numpy(b.M)
     eng.Gb.from_numpy(b.G)
     eng.Wb.from_numpy(b.W)
+    eng.Ab.from_numpy(b.A)
     eng.grav.from_numpy(b.gravity)
     fixed = np.zeros(n, dtype=np.int32)
     fixed[list(first.mesh.fixed_dofs)] = 1
