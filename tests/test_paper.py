@@ -52,6 +52,20 @@ def test_cases_3_to_5_peak_near_122_9_kN_in_case_4(forces):
     assert f[4] > f[3] and f[4] > f[5] and f[4] > f[6]  # "increases to a peak ... before decreases"
 
 
+# Peaks of the bundled scenarios' numerics before the segment had absorbing ends (15 m ahead
+# and behind, clamped): the heavy damping of the paper's track hid the ends.
+PEAK_320_CLAMPED_15M_N = {1: 111279.67, 4: 121303.92}
+
+
+def test_absorbing_ends_leave_the_heavily_damped_cases_unchanged(forces):
+    """320 km/h, cases 1 and 4: the peaks on today's segment (3 m beyond the wheels plus 6 m
+    absorbing layers) are within 0.2 % of those on the earlier 15 m clamped segment (measured
+    0.001 %): on the paper's heavily damped track no wave reached the ends, and the layers do
+    not touch the loaded zone."""
+    for case, before in PEAK_320_CLAMPED_15M_N.items():
+        assert forces[320.0][case] == pytest.approx(before, rel=2e-3), case
+
+
 def test_far_apart_voids_act_independently_at_320(forces):
     """320 km/h: from 5 supported sleepers between the voids on (cases 6-9) the maximum is that
     of one void (case 1) within 1 % (measured within 0.03 %): the first void's effect has died

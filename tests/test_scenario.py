@@ -314,11 +314,12 @@ def test_unknown_void_key():
 def test_void_not_ahead_of_segment_at_start():
     """A void already inside the truncated segment when the run starts (from equilibrium on
     fully supported track) is rejected, saying to lengthen run_in_m or lower start_m."""
-    # segment front at start = -5 - 10 + 15 = 0: the void at x = 0 is not ahead of it
-    err = _error(overrides=["numerics.run_in_m=10"])
+    # segment front at start = -5 - 10 + 15 = 0: the void at x = 0 is not ahead of it (the
+    # absorbing layer beyond length_ahead_m may hold it: the static start includes it)
+    err = _error(overrides=["numerics.run_in_m=10", "numerics.length_ahead_m=15"])
     assert err.key == "voids[0].sleeper"
     assert "run_in_m" in err.message and "start_m" in err.message
-    load_scenario(CASE1, ["numerics.run_in_m=10.01"])  # just ahead: fine
+    load_scenario(CASE1, ["numerics.run_in_m=10.01", "numerics.length_ahead_m=15"])  # fine
 
 
 def test_void_not_crossed_by_last_wheel():
