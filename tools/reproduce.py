@@ -188,6 +188,10 @@ segment, 18 m run-in):
   what the roughness and the sleeper passing excite (below 4 kHz) the two agree within
   {main[4]:.0f} N ({100 * main[4] / amp:.1f} % of A).
 * Runs: tmem {t_tmem:.0f} s for the six meshes, the fixed-frame reference {t_ff:.0f} s.
+* The segment (18 m, the paper's) carries absorbing layers at both ends (6 m, the default).
+  With this damping they change nothing; with light or no damping in the pads and supports
+  they are what makes the answer independent of where the rail is cut:
+  [absorbing_ends.md](absorbing_ends.md).
 """
     return md, {"amp": amp, "peak": main[1], "err": main[3]}
 
@@ -363,7 +367,7 @@ def section_42(results: dict, single: dict) -> str:
     return f"""## 2. Section 4.2: hanging sleepers under the 10-DOF vehicle
 
 Scenario `scenarios/paper_4_2_case1.toml` (Tables 2-3, smooth rail, 0.25 m elements,
-dt = 2e-5 s, 30 m segment, 20 m run-in, 36 m recorded so that the last wheel passes case 9's
+dt = 2e-5 s, 3 m of track beyond the wheels plus 6 m absorbing layers at both ends, 20 m run-in, 36 m recorded so that the last wheel passes case 9's
 second void by 5 m). Case 1 = one fully hanging sleeper at sleeper 0; case k ≥ 2 = hanging
 sleepers 0 and k (k − 1 supported between). The maximum contact force is the largest over the
 four wheels and every step of the passage; DAF = that / the static wheel load. Every reading
