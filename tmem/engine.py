@@ -15,12 +15,15 @@ Explicit-implicit step n -> n+1 (train position s = s_init + V t):
    P = k1 (y_r - y_s) + c1 (dy_r/dt|x - v_s), with dy/dt|x = y_t - V y_r (the pad stays at
    fixed x); scattered through the element shape functions onto the rail;
 4. rail: Newmark (gamma, beta) with the constant effective matrix factorised once per
-   instance (banded LU, half-bandwidth 3); the wheels are implicit with it: the contact
+   instance (banded LU, half-bandwidth 3; it holds the absorbing layers' damping, whose
+   rows are the only ones where the right-hand side carries its band); the wheels are implicit with it: the contact
    forces solve F_j = H(delta*_j - sum_k S_jk F_k) (Hertz or linear, tensionless) by
    Gauss-Seidel-Newton over the wheels, S being the contact compliance from the precomputed
    unit responses Z, and then u = u* + Z F;
 5. sleepers, ballast masses and upper vehicle DOFs: new accelerations from the step's forces,
-   velocities by the trapezoidal rule (velocity Verlet); damping forces use predicted velocities.
+   velocities by the trapezoidal rule (velocity Verlet); damping forces use predicted velocities,
+   except the absorbing layers' damping of sleepers and ballast masses, trapezoidal in the
+   new velocity (stable for any rate).
 
 No arithmetic mixes instances, so an instance's numbers do not depend on its batch, its lane
 or the thread count. An instance past its last step keeps integrating (its lane-mates may
@@ -117,6 +120,7 @@ class BatchEngine:
         self.Gb = ti.field(f64, shape=(n, NB))
         self.Wb = ti.field(f64, shape=(n, NB))
         self.Ab = ti.field(f64, shape=(n, NB))  # absorbing layers (tmem.rail.layer_bands)
+        self.lay_rows = ti.field(i32, shape=())  # rows 0..lay_rows-1 and the last lay_rows
         self.grav = ti.field(f64, shape=n)
         self.fixed = ti.field(i32, shape=n)
         self.wdof = ti.field(i32, shape=nw)
@@ -603,8 +607,10 @@ class BatchEngine:
                 acc += self.Mb[p, j] * self.w1[g, p + j] + (self.Gb[p, j] * gyro) * self.w2[g, p + j]
                 if ti.static(self.winkler):
                     acc += (self.Wb[p, j] * cfv) * self.w2[g, p + j]
-                if ti.static(self.layer):
-                    acc += self.Ab[p, j] * self.w2[g, p + j]
+            if ti.static(self.layer):
+                if p < self.lay_rows[None] or p >= nr - self.lay_rows[None]:
+                    for j in ti.static(range(NB)):
+                        acc += self.Ab[p, j] * self.w2[g, p + j]
             if self.fixed[p] != 0:
                 acc = ti.Vector([0.0] * LANES)
             yy = acc - self.LU[g, p, 2] * y1 - self.LU[g, p, 1] * y2 - self.LU[g, p, 0] * y3

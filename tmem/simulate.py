@@ -164,6 +164,7 @@ def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int
     eng.Gb.from_numpy(b.G)
     eng.Wb.from_numpy(b.W)
     eng.Ab.from_numpy(b.A)
+    eng.lay_rows[None] = 2 * (first.mesh.n_layer + 1) if first.mesh.n_layer else 0
     eng.grav.from_numpy(b.gravity)
     fixed = np.zeros(n, dtype=np.int32)
     fixed[list(first.mesh.fixed_dofs)] = 1
