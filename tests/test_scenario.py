@@ -386,21 +386,25 @@ def test_record_every_below_passage_steps():
 
 def test_winkler_critical_speed_without_damping():
     """An undamped Winkler track at or above its critical speed has no steady state: the
-    error names the speed key and gives the critical speed; below it, or damped, is fine."""
+    error names the speed key and gives the critical speed; below it, or damped, is fine.
+    (A soft foundation under a flexible rail: its critical speed, about 200 m/s, lies inside
+    the accepted speeds.)"""
     from tmem.winkler import critical_speed
 
-    sc, _ = load_scenario(WINKLER)
+    soft = ["track.winkler_stiffness_N_m2=2e6", "track.rail.EI_Nm2=1e6"]
+    sc, _ = load_scenario(WINKLER, soft)
     v_cr = critical_speed(sc.track.rail, sc.track.winkler_k)
     # Timoshenko shear flexibility lowers it below Euler-Bernoulli's (4 k EI / rhoA^2)^(1/4)
-    v_eb = (4 * 2.0e8 * 6.7557e6 / 60.64**2) ** 0.25
+    v_eb = (4 * 2.0e6 * 1e6 / 60.64**2) ** 0.25
     assert 0.5 * v_eb < v_cr <= v_eb
     for speed in (v_cr, 1.2 * v_cr):
-        err = _error(WINKLER, ["track.winkler_damping_Ns_m2=0", f"speed_mps={speed!r}"])
+        err = _error(WINKLER, [*soft, "track.winkler_damping_Ns_m2=0", f"speed_mps={speed!r}"])
         assert err.key == "speed_mps" and f"{v_cr:.6g}" in err.message
-    err = _error(WINKLER, ["track.winkler_damping_Ns_m2=0", f"speed_kmh={3.6 * 1.2 * v_cr!r}"])
+    err = _error(WINKLER, [*soft, "track.winkler_damping_Ns_m2=0",
+                           f"speed_kmh={3.6 * 1.2 * v_cr!r}"])
     assert err.key == "speed_kmh" and "km/h" in err.message
-    load_scenario(WINKLER, ["track.winkler_damping_Ns_m2=0", f"speed_mps={0.99 * v_cr!r}"])
-    load_scenario(WINKLER, [f"speed_mps={1.2 * v_cr!r}"])  # damped: allowed
+    load_scenario(WINKLER, [*soft, "track.winkler_damping_Ns_m2=0", f"speed_mps={0.99 * v_cr!r}"])
+    load_scenario(WINKLER, [*soft, f"speed_mps={1.2 * v_cr!r}"])  # damped: allowed
 
 
 # --- overrides ---------------------------------------------------------------------------

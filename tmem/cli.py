@@ -1,7 +1,19 @@
 """The ``tmem`` command line: thin verbs over scenario loading, simulation and outputs.
 
-Exit codes: 0 OK, 2 bad input (an invalid scenario or override; nothing is written).
-stdout carries results only; messages go to stderr.
+Exit codes (every command):
+
+* 0: done;
+* 1: ``tmem verify``: a check failed;
+* 2: bad input: an invalid scenario, override or option, or an ``--out`` that cannot be used
+  (nothing is written);
+* 3: the simulation diverged: the run (``tmem run``), or every sample or instance
+  (``tmem montecarlo``, ``tmem sweep``); its outputs are written with null results and the
+  reason (what left its bound at which step);
+* 130: interrupted (Ctrl-C); ``tmem montecarlo --resume`` completes the run.
+
+``--out``: a missing or empty directory; a command's previous outputs are replaced only with
+``--overwrite``; other files are never touched (tmem.outdir). stdout carries results only;
+messages go to stderr.
 """
 
 from __future__ import annotations
@@ -27,7 +39,17 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_show_locals=False,
+    rich_markup_mode=None,
 )
+
+EXIT_BAD_INPUT = 2
+EXIT_DIVERGED = 3
+EXIT_INTERRUPTED = 130
+
+
+def _fail(message: str) -> typer.Exit:
+    typer.echo(f"error: {message}", err=True)
+    return typer.Exit(code=EXIT_BAD_INPUT)
 
 
 @app.callback()
@@ -75,6 +97,49 @@ RerunEvery = Annotated[Optional[int], typer.Option(
     help="One 3-D frame per N recorded steps (default: at most 1000 frames; plots keep all).")]
 Spawn = Annotated[bool, typer.Option(
     "--spawn", help="Open the Rerun viewer on the recording too (needs a display).")]
+Overwrite = Annotated[bool, typer.Option(
+    "--overwrite", help="Replace this command's previous outputs in --out (other files in "
+    "it are never touched; without it a non-empty --out is refused).")]
+DryRun = Annotated[bool, typer.Option(
+    "--dry-run", help="Validate the scenario and --out, print the steps and memory the run "
+    "needs, and stop (writes nothing).")]
+
+
+def _check_out(out: Path, kind: str, overwrite: bool, resume: bool = False) -> None:
+    from .outdir import OutDirError, check_out_dir
+
+    try:
+        check_out_dir(out, kind, overwrite=overwrite, resume=resume)
+    except OutDirError as exc:
+        raise _fail(str(exc)) from None
+
+
+@contextlib.contextmanager
+def _locked(out: Path, kind: str | None = None):
+    """Hold --out's lock while the block writes; ``kind``: remove its previous outputs
+    first (--overwrite)."""
+    from .outdir import OutDirError, OutDirLock, remove_outputs
+
+    try:
+        lock = OutDirLock(out).__enter__()
+    except OutDirError as exc:
+        raise _fail(str(exc)) from None
+    try:
+        for tmp in lock.stale:
+            typer.echo(f"note: removed {tmp}, left by an interrupted tmem", err=True)
+        if kind is not None:
+            remove_outputs(out, kind)
+        yield lock
+    finally:
+        lock.__exit__(None, None, None)
+
+
+def _print_needs(model) -> None:
+    from .budget import estimate, format_bytes
+
+    needs = estimate(model)
+    typer.echo(f"valid: {needs.steps} time steps, {needs.rows} recorded rows, "
+               f"about {format_bytes(needs.memory_bytes)} of memory")
 
 
 def _check_rerun(path: Path | None) -> None:
@@ -117,15 +182,31 @@ def run(
     rerun_file: RerunFile = None,
     rerun_every: RerunEvery = None,
     spawn: Spawn = False,
+    overwrite: Overwrite = False,
+    dry_run: DryRun = False,
 ) -> None:
-    """Run one deterministic case; write timeseries.parquet and summary.json into --out."""
+    """Run one deterministic case; write timeseries.parquet and summary.json into --out.
+
+    Exits 3 if the solution diverged (summary.json then has null results and the reason)."""
     try:
         model, resolved = load_scenario(scenario, set_ or ())
     except ScenarioError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(code=2) from None
+        raise _fail(str(exc)) from None
     _check_rerun(rerun_file)
+    _check_out(out, "run", overwrite)
+    if dry_run:
+        _print_needs(model)
+        return
+    with _locked(out, "run" if overwrite else None):
+        summary = _run_and_write(model, resolved, out, json_out, rerun_file, rerun_every, spawn)
+    if summary["diverged"]:
+        typer.echo(f"error: the solution diverged: {summary['diverged_reason']}; no results "
+                   "(a smaller numerics.dt_s may help)", err=True)
+        raise typer.Exit(code=EXIT_DIVERGED)
 
+
+def _run_and_write(model, resolved, out, json_out, rerun_file, rerun_every, spawn) -> dict:
+    """Simulate, write the run's files (and the recording), print the summary."""
     from .outputs import write_run
     from .simulate import run as simulate_run
 
@@ -146,7 +227,7 @@ def run(
             result = simulate_run(model, frame_every=frame_every)
             summary = write_run(result, out, resolved)
             record(result)
-        typer.echo(json.dumps(summary))
+        typer.echo(json.dumps(summary, allow_nan=False))
     else:
         result = simulate_run(model, frame_every=frame_every)
         summary = write_run(result, out, resolved)
@@ -154,8 +235,7 @@ def run(
         _print_summary(model.name, resolved, summary, out)
     if rerun_file is not None:
         _recorded(rerun_file, spawn)
-    if summary["diverged"]:
-        typer.echo("warning: the solution diverged; its statistics are meaningless", err=True)
+    return summary
 
 
 def _print_summary(name: str, resolved: dict, summary: dict, out: Path) -> None:
@@ -165,7 +245,8 @@ def _print_summary(name: str, resolved: dict, summary: dict, out: Path) -> None:
     typer.echo(f"static wheel load  {_fmt_force(static)}")
     typer.echo(f"max contact force  {_fmt_force(summary['max_contact_force_N'])}")
     typer.echo(f"DAF                {_fmt(summary['daf'])} (per wheel: {per_wheel})")
-    typer.echo(f"contact lost       {'yes' if summary['contact_lost'] else 'no'}")
+    lost = summary["contact_lost"]
+    typer.echo(f"contact lost       {'n/a' if lost is None else 'yes' if lost else 'no'}")
     typer.echo(f"written            {out / 'timeseries.parquet'}, {out / 'summary.json'}")
 
 

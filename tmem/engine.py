@@ -25,6 +25,11 @@ Explicit-implicit step n -> n+1 (train position s = s_init + V t):
 No arithmetic mixes instances, so an instance's numbers do not depend on its batch, its lane
 or the thread count. An instance past its last step keeps integrating (its lane-mates may
 still run) but its statistics and records are frozen.
+
+Every step checks every integrated state of an instance (rail, sleepers, ballast masses,
+vehicle DOFs, contact forces) for non-finite values and for its bound (``lim``, ``xlim``:
+tmem.stability.divergence_bounds); the first quantity out of bounds marks the instance
+diverged with its step, and its lane phases stop (its lane of the rail solve runs on, alone).
 """
 
 import contextlib
@@ -50,6 +55,11 @@ PARAMS = ("dt V h phi r_rear r_front Ls k1 c1 k2 c2 k3 c3 kbs cbs ms_inv mb_inv 
 IPARAMS = ("contact nvoid n_elem sleepers tensionless rec_start rec_every hi_prev n_total "
            "diverged frame_every").split()
 PIDX = {k: i for i, k in enumerate(PARAMS)}
+# Divergence: the ``diverged`` slot of ``ipar`` holds 0 or the code of the first quantity
+# that left its bound (tmem.stability.QUANTITIES); ``lim`` holds the bounds per instance.
+DIV_FORCE, DIV_RAIL, DIV_SLEEPER, DIV_BALLAST, DIV_VEHICLE = 1, 2, 3, 4, 5
+LIMITS = ("force", "track")  # [N] contact force, [m] |rail, sleeper, ballast displacement|
+LIDX = {k: i for i, k in enumerate(LIMITS)}
 IIDX = {k: i for i, k in enumerate(IPARAMS)}
 
 
@@ -156,6 +166,12 @@ class BatchEngine:
         self.fmin = ti.field(f64, shape=(Bp, nw))
         self.dmax = ti.field(f64, shape=Bp)
         self.vmax = ti.field(f64, shape=Bp)
+        # divergence bounds: lim [force N, track m]; xlim per vehicle DOF [m or rad]; the
+        # step and the value that tripped the bound first
+        self.lim = ti.field(f64, shape=(Bp, len(LIMITS)))
+        self.xlim = ti.field(f64, shape=(Bp, nd))
+        self.div_step = ti.field(i32, shape=Bp)
+        self.div_value = ti.field(f64, shape=Bp)
         self.hist = ti.field(f64, shape=(Bp, max(nrec, 1), nch))
         self.nfr = nfr
         # frames only for the B real instances (not the idle lanes that pad the last group)
@@ -251,6 +267,25 @@ class BatchEngine:
                     if done:
                         break
         return F
+
+    @ti.func
+    def finite(self, x):
+        """x is neither NaN nor infinite, by its exponent bits (fast math may fold a
+        comparison with NaN)."""
+        return (ti.bit_cast(x, ti.i64) >> 52) & 0x7FF != 0x7FF
+
+    @ti.func
+    def bounded(self, x, bound):
+        return self.finite(x) and ti.abs(x) < bound
+
+    @ti.func
+    def trip(self, b, what, n, value):
+        """Mark instance b diverged at step n + 1 by quantity ``what`` (first trip wins);
+        its lane phases stop and its statistics and records freeze."""
+        if self.ipar[b, IIDX["diverged"]] == 0 and n < self.ipar[b, IIDX["n_total"]]:
+            self.ipar[b, IIDX["diverged"]] = what
+            self.div_step[b] = n + 1
+            self.div_value[b] = value
 
     @ti.func
     def slot(self, i):
@@ -476,8 +511,13 @@ class BatchEngine:
             fb = f - k3 * yb - c3 * vbp - kbs * (2 * yb - ybl - ybr) - cbs * (2 * vbp - vbl - vbr) + gb
             self.abn[b, sl] = fb * mb_inv
             sl = slr
+        dlim = self.lim[b, LIDX["track"]]
         sl = self.slot(lo)
         for i in range(lo, hi + 1):
+            if not self.bounded(self.ys[b, sl], dlim):
+                self.trip(b, DIV_SLEEPER, n, self.ys[b, sl])
+            if not self.bounded(self.yb[b, sl], dlim):
+                self.trip(b, DIV_BALLAST, n, self.yb[b, sl])
             self.vs[b, sl] = self.vs[b, sl] + 0.5 * dt * (self.as_[b, sl] + self.asn[b, sl])
             self.as_[b, sl] = self.asn[b, sl]
             self.vb[b, sl] = self.vb[b, sl] + 0.5 * dt * (self.ab[b, sl] + self.abn[b, sl])
@@ -492,18 +532,21 @@ class BatchEngine:
             an = f * self.minv[b, r]
             self.xd[b, r] = self.xd[b, r] + 0.5 * dt * (self.xdd[b, r] + an)
             self.xdd[b, r] = an
+        for j in range(nw):
+            if not self.bounded(self.F[b, j], self.lim[b, LIDX["force"]]):
+                self.trip(b, DIV_FORCE, n, self.F[b, j])
+        for k in range(nd):
+            if not self.bounded(self.x[b, k], self.xlim[b, k]):
+                self.trip(b, DIV_VEHICLE, n, self.x[b, k])
         # statistics and records over the passage
         rec_start = self.ipar[b, IIDX["rec_start"]]
         if n + 1 >= rec_start and n < self.ipar[b, IIDX["n_total"]] and \
                 self.ipar[b, IIDX["diverged"]] == 0:
             yr_far = self.par[b, PIDX["yr_far"]]
             nv = self.ipar[b, IIDX["nvoid"]]
-            bad = 0
             for j in range(nw):
                 Fj = self.F[b, j]
                 dj = self.u[g, self.wdof[j] + HB][l] + yr_far
-                if not (ti.abs(Fj) < 1e12 and ti.abs(dj) < 1.0):
-                    bad = 1
                 self.fmax[b, j] = ti.max(self.fmax[b, j], Fj)
                 self.fmin[b, j] = ti.min(self.fmin[b, j], Fj)
                 self.dmax[b] = ti.max(self.dmax[b], dj)
@@ -511,8 +554,6 @@ class BatchEngine:
                 i = self.vidx[b, k]
                 if i >= lo and i <= hi:
                     self.vmax[b] = ti.max(self.vmax[b], self.ys[b, self.slot(i)])
-            if bad != 0:
-                self.ipar[b, IIDX["diverged"]] = 1
             m = n + 1 - rec_start
             rec_every = self.ipar[b, IIDX["rec_every"]]
             if m % rec_every == 0:
@@ -566,7 +607,8 @@ class BatchEngine:
         for p in range(nr):
             self.R[g, p + HB] = swv * self.grav[p]
         for l in range(LANES):
-            self.lane_predict(g, l, n)
+            if self.ipar[b0 + l, IIDX["diverged"]] == 0:
+                self.lane_predict(g, l, n)
         # rail: right-hand side fused with the forward sweep of the banded LU solve
         y1 = ti.Vector([0.0] * LANES)
         y2 = ti.Vector([0.0] * LANES)
@@ -597,8 +639,12 @@ class BatchEngine:
             x2 = x1
             x1 = xx
         for l in range(LANES):
-            self.lane_contact(g, l, n)
-        # rail: u = u* + Z F, Newmark update, history terms for the next step
+            if self.ipar[b0 + l, IIDX["diverged"]] == 0:
+                self.lane_contact(g, l, n)
+        # rail: u = u* + Z F, Newmark update, history terms for the next step; the largest
+        # |u| and the sum of u (NaN and inf propagate through it) of each lane
+        umax = ti.Vector([0.0] * LANES)
+        usum = ti.Vector([0.0] * LANES)
         for p in range(nr):
             un = self.y[g, p + HB]
             for k in range(self.nw):
@@ -606,22 +652,34 @@ class BatchEngine:
             q = p + HB
             an = a0 * (un - self.u[g, q]) - a2 * self.v[g, q] - a3 * self.a[g, q]
             vn = self.v[g, q] + a6 * self.a[g, q] + a7 * an
+            umax = ti.max(umax, ti.abs(un))
+            usum += un
             self.u[g, q] = un
             self.v[g, q] = vn
             self.a[g, q] = an
             self.w1[g, q] = a0 * un + a2 * vn + a3 * an
             self.w2[g, q] = a1 * un + a4 * vn + a5 * an
         for l in range(LANES):
-            self.lane_correct(g, l, n)
+            if not (self.finite(usum[l]) and umax[l] < self.lim[b0 + l, LIDX["track"]]):
+                self.trip(b0 + l, DIV_RAIL, n, umax[l] if self.finite(umax[l]) else usum[l])
+            if self.ipar[b0 + l, IIDX["diverged"]] == 0:
+                self.lane_correct(g, l, n)
 
     @ti.kernel
     def advance(self, n0: ti.i32, n1: ti.i32, groups: ti.i32):
         """Advance the first ``groups`` groups from step n0 to n1 (a group stops when all its
-        lanes are done)."""
+        lanes are done or diverged)."""
         ti.loop_config(block_dim=1)
         for g in range(groups):
             last = 0
             for l in ti.static(range(LANES)):
                 last = ti.max(last, self.ipar[g * LANES + l, IIDX["n_total"]])
             for n in range(n0, ti.min(n1, last)):
+                running = 0  # lanes neither diverged nor done
+                for l in ti.static(range(LANES)):
+                    b = g * LANES + l
+                    if self.ipar[b, IIDX["diverged"]] == 0 and n < self.ipar[b, IIDX["n_total"]]:
+                        running = 1
+                if running == 0:
+                    break
                 self.step(g, n)

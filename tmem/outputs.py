@@ -16,6 +16,8 @@
     Static wheel loads, contact-force extremes and DAF (max contact force / static wheel
     load, per wheel and overall), contact loss, rail and void-sleeper extremes, divergence,
     and ``metadata`` (tmem version, resolved scenario, dt, steps, wall time). NaN -> null.
+    A diverged run (``diverged: true``) has null statistics and ``diverged_reason`` says
+    which quantity left its bound at which step (tmem.stability).
 
 Each file is written to ``name.tmp-<pid>`` in ``out_dir`` and moved into place with
 ``os.replace``, so a reader never sees a half-written file.
@@ -85,6 +87,7 @@ def summarize(result: RunResult, resolved: dict) -> dict:
             float(result.max_void_sleeper_displacement) if result.scenario.voids else None
         ),
         "diverged": bool(result.diverged),
+        "diverged_reason": result.diverged_reason if result.diverged else None,
         "metadata": {
             "tmem_version": __version__,
             "scenario": resolved,
@@ -93,6 +96,13 @@ def summarize(result: RunResult, resolved: dict) -> dict:
             "wall_time_s": float(result.wall_time_s),
         },
     }
+    if result.diverged:  # a blown-up solution has no statistics, only its reason
+        for key in ("max_contact_force_N", "max_contact_force_N_per_wheel", "daf",
+                    "daf_per_wheel", "min_contact_force_N", "max_rail_deflection_m",
+                    "max_void_sleeper_displacement_m"):
+            value = summary[key]
+            summary[key] = [None] * len(value) if isinstance(value, list) else None
+        summary["contact_lost"] = None
     return json_ready(summary)
 
 

@@ -60,6 +60,7 @@ class RunResult:
     max_rail_deflection : float [m], under any wheel during the passage
     max_void_sleeper_displacement : float [m] (NaN without voids)
     diverged : bool, the solution blew up (NaN or runaway); statistics are then meaningless
+    diverged_reason : str or None, what left its bound at which step (tmem.stability)
     """
 
     scenario: Scenario
@@ -81,6 +82,7 @@ class RunResult:
     void_ballast_displacement: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     vehicle_upper: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     frames: Frames | None = None
+    diverged_reason: str | None = None
 
     @property
     def daf(self) -> np.ndarray:

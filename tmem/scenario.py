@@ -153,6 +153,67 @@ _TOP_KEYS = [
     "voids", "numerics",
 ]
 
+# Accepted range [low, high] of every numeric key (voids[k] written voids), in the key's unit:
+# what a railway engineer would accept for high-speed track and vehicles, wide enough for the
+# verification cases. Outside it a value is a typo or a unit slip, and the numbers it would
+# give are meaningless (a tiny mass or a huge stiffness cannot be integrated).
+RANGES: dict[str, tuple[float, float]] = {
+    "speed_kmh": (1.0, 1000.0),  # walking pace to beyond any train
+    "speed_mps": (0.25, 280.0),
+    "track.sleeper_spacing_m": (0.3, 1.5),
+    "track.pad_stiffness_N_m": (1e6, 1e10),  # soft to stiff pads: 20 MN/m .. 1 GN/m
+    "track.pad_damping_Ns_m": (0.0, 1e7),
+    "track.sleeper_mass_kg": (10.0, 2000.0),  # per rail seat (half a sleeper)
+    "track.ballast_stiffness_N_m": (1e6, 1e10),
+    "track.ballast_damping_Ns_m": (0.0, 1e7),
+    "track.ballast_mass_kg": (10.0, 1e4),
+    "track.subgrade_stiffness_N_m": (1e6, 1e10),
+    "track.subgrade_damping_Ns_m": (0.0, 1e7),
+    "track.ballast_shear_stiffness_N_m": (0.0, 1e10),
+    "track.ballast_shear_damping_Ns_m": (0.0, 1e7),
+    "track.winkler_stiffness_N_m2": (1e6, 1e10),
+    "track.winkler_damping_Ns_m2": (0.0, 1e7),
+    "track.rail.mass_per_length_kg_m": (10.0, 200.0),  # light rail to the heaviest sections
+    "track.rail.EI_Nm2": (1e5, 1e8),
+    "track.rail.shear_coefficient": (0.1, 1.0),
+    # up to 1e15 N: a shear-rigid (Euler-Bernoulli) rail in the convergence studies
+    "track.rail.shear_rigidity_N": (1e7, 1e15),
+    "track.rail.rotary_inertia_kg_m": (1e-3, 10.0),
+    "track.rail.youngs_modulus_Pa": (1e10, 1e12),
+    "track.rail.poisson_ratio": (0.0, 0.49),
+    "track.rail.density_kg_m3": (1000.0, 20000.0),
+    "vehicle.car_mass_kg": (1e3, 2e5),
+    "vehicle.car_pitch_inertia_kgm2": (1e3, 1e8),
+    "vehicle.bogie_mass_kg": (100.0, 2e4),
+    "vehicle.bogie_pitch_inertia_kgm2": (10.0, 1e6),
+    "vehicle.wheelset_mass_kg": (100.0, 5000.0),
+    "vehicle.primary_stiffness_N_m": (1e4, 1e9),
+    "vehicle.primary_damping_Ns_m": (0.0, 1e7),
+    "vehicle.secondary_stiffness_N_m": (1e4, 1e9),
+    "vehicle.secondary_damping_Ns_m": (0.0, 1e7),
+    "vehicle.half_bogie_spacing_m": (1.0, 20.0),
+    "vehicle.half_wheelbase_m": (0.5, 5.0),
+    "vehicle.static_load_N": (1e3, 1e6),  # a light wheel to beyond a 35 t axle
+    "vehicle.sprung_mass_kg": (0.0, 1e5),
+    "contact.hertz_constant_m_N23": (1e-9, 1e-6),  # G of steel wheels on steel rails ~ 4e-8
+    "contact.stiffness_N_m": (1e7, 1e11),
+    "irregularity.amplitude_m": (0.0, 0.05),
+    "irregularity.wavelength_m": (0.01, 500.0),  # corrugation to long-wave geometry
+    "voids.sleeper": (-100000, 100000),
+    "voids.loss": (0.0, 1.0),
+    "voids.gap_m": (0.0, 0.05),
+    "numerics.dt_s": (1e-7, 1e-3),  # also below the explicit part's limit (tmem.stability)
+    "numerics.element_length_m": (0.01, 2.0),
+    "numerics.length_ahead_m": (1.0, 500.0),
+    "numerics.length_behind_m": (1.0, 500.0),
+    "numerics.run_in_m": (0.0, 1e4),
+    "numerics.start_m": (-1e5, 1e5),
+    "numerics.passage_m": (1e-3, 1e5),
+    "numerics.record_every": (1, 10**9),
+    "numerics.newmark_gamma": (0.5, 1.0),  # >= 1/2: no negative numerical damping
+    "numerics.newmark_beta": (0.25, 1.0),  # with beta >= gamma / 2: unconditionally stable
+}
+
 # ---------------------------------------------------------------------------------------
 # Checks on single values
 
@@ -171,6 +232,13 @@ def _unit_interval(v: float) -> str | None:
 
 def _any(v: float) -> str | None:
     return None
+
+
+def _range_problem(key: str, value: float) -> str | None:
+    bounds = RANGES.get(re.sub(r"\[\d+\]", "", key))
+    if bounds is None or bounds[0] <= value <= bounds[1]:
+        return None
+    return f"must be in [{bounds[0]:g}, {bounds[1]:g}], got {value:g}"
 
 
 def _type_name(value: Any) -> str:
@@ -226,6 +294,10 @@ class _Table:
         problem = check(value)
         if problem:
             raise self.fail(self.key(name), problem)
+        if name in self.data:  # derived defaults are checked through the keys they come from
+            problem = _range_problem(self.key(name), value)
+            if problem:
+                raise self.fail(self.key(name), problem)
         self.resolved[name] = value
         return value
 
@@ -235,6 +307,9 @@ class _Table:
             raise self.fail(self.key(name), f"expected an integer, got {_type_name(value)} {value!r}")
         if minimum is not None and value < minimum:
             raise self.fail(self.key(name), f"must be >= {minimum}, got {value}")
+        problem = _range_problem(self.key(name), value)
+        if problem:
+            raise self.fail(self.key(name), problem)
         self.resolved[name] = value
         return value
 
@@ -453,9 +528,41 @@ def _wheel_offsets(vehicle: Vehicle) -> list[float]:
     return []
 
 
-def _cross_check(sc: Scenario, speed_key: str, fail) -> None:
+def _written(data: dict, fail, *keys: str) -> str:
+    """The first of the dotted ``keys`` that a ``--set`` override gives, else that the input
+    gives, else the first: an error about several keys names one the user wrote."""
+    overridden = getattr(fail, "overridden", ())
+    for key in keys:
+        if any(_covers(o, key) for o in overridden):
+            return key
+    for key in keys:
+        node: Any = data
+        for part in key.split("."):
+            node = node.get(part) if isinstance(node, dict) else None
+        if node is not None:
+            return key
+    return keys[0]
+
+
+# the keys that set each explicit sub-system's stability limit (tmem.stability)
+_SUBSYSTEM_KEYS = {
+    "sleeper on pad and ballast": ("track.sleeper_mass_kg", "track.pad_stiffness_N_m"),
+    "ballast mass on ballast, subgrade and shear": ("track.ballast_mass_kg",),
+    "wheel on suspension and Hertz contact": ("vehicle.wheelset_mass_kg",
+                                              "contact.hertz_constant_m_N23"),
+    "vehicle body on its suspension": ("vehicle.bogie_mass_kg", "vehicle.car_mass_kg"),
+}
+
+
+def _cross_check(sc: Scenario, speed_key: str, fail, data: dict) -> None:
     num = sc.numerics
     h = num.element_length
+
+    if num.newmark_beta < num.newmark_gamma / 2.0:
+        raise fail(_written(data, fail, "numerics.newmark_beta", "numerics.newmark_gamma"),
+                   f"newmark_beta = {num.newmark_beta:g} is below newmark_gamma / 2 = "
+                   f"{num.newmark_gamma / 2.0:g}: the rail's Newmark scheme would be only "
+                   "conditionally stable")
 
     # The moving mesh has a node at every wheel, so every offset is a whole number of elements.
     for offset in _wheel_offsets(sc.vehicle):
@@ -514,10 +621,27 @@ def _cross_check(sc: Scenario, speed_key: str, fail) -> None:
                 "no steady state: lower the speed or set track.winkler_damping_Ns_m2 > 0",
             )
 
+    from .stability import explicit_dt_limit
+
+    dt_max, subsystem = explicit_dt_limit(sc)
+    if num.dt > dt_max:
+        raise fail(
+            _written(data, fail, "numerics.dt_s", *_SUBSYSTEM_KEYS.get(subsystem, ())),
+            f"dt_s = {num.dt:g} s is beyond the stability limit {dt_max:.3g} s of the explicit "
+            f"part of the scheme (set by the {subsystem}): use numerics.dt_s <= {dt_max:.3g}",
+        )
+
+    from .budget import check_budget
+
+    problem = check_budget(sc)
+    if problem:
+        raise fail(_written(data, fail, "numerics.passage_m", "numerics.record_every", "numerics.dt_s",
+                            speed_key, "numerics.run_in_m", "numerics.element_length_m"), problem)
+
     n_passage = num.passage / (sc.speed * num.dt)  # steps in the recorded passage
     if not num.record_every < n_passage:
         raise fail(
-            "numerics.record_every",
+            _written(data, fail, "numerics.record_every", "numerics.passage_m", "numerics.dt_s"),
             f"{num.record_every} is not below the {n_passage:.6g} steps of the passage "
             "(passage_m / (speed * dt_s)): nothing would be recorded",
         )
@@ -562,7 +686,7 @@ def _build(data: dict, default_name: str, fail) -> tuple[Scenario, dict]:
         voids=voids,
         numerics=numerics,
     )
-    _cross_check(scenario, speed_key, fail)
+    _cross_check(scenario, speed_key, fail, data)
     resolved = {
         "name": name,
         "speed_kmh": speed * 3.6,
@@ -624,6 +748,7 @@ def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> tuple[Scen
             return ScenarioError(key, message, OVERRIDE_SOURCE, None)
         return ScenarioError(key, message, source, _find_line(lines, key))
 
+    fail.overridden = overridden
     return _build(data, path.stem, fail)
 
 
@@ -657,11 +782,21 @@ def _split_key(key: str) -> list[tuple[str, int | None]]:
     return parts
 
 
-def _parse_value(text: str) -> Any:
+_BARE_WORD = re.compile(r"^[A-Za-z_][A-Za-z0-9_.\- ]*$")
+
+
+def _parse_value(text: str, key: str = "") -> Any:
+    """A ``--set`` value as TOML; unquoted words (``kind=ten_dof``, ``name=my run``) are a
+    string. Anything else that is not valid TOML (``name="abc``, ``x=[1,``) is refused."""
     try:
         return tomllib.loads("v = " + text)["v"]
-    except tomllib.TOMLDecodeError:
-        return text
+    except tomllib.TOMLDecodeError as exc:
+        if _BARE_WORD.match(text) and text.lower() not in ("nan", "inf", "true", "false"):
+            return text
+        reason = str(exc).split(" (at ")[0]
+        raise ScenarioError(key or text, f"malformed value {text!r}: not a TOML value ({reason}); "
+                            'quote strings with spaces or symbols, e.g. name="my case"',
+                            OVERRIDE_SOURCE) from None
 
 
 def _apply_override(data: dict, item: str) -> str:
@@ -672,7 +807,7 @@ def _apply_override(data: dict, item: str) -> str:
     if not sep or not key:
         raise ScenarioError(item, 'expected --set dotted.key=value (e.g. "speed_kmh=300")', OVERRIDE_SOURCE)
     parts = _split_key(key)
-    value = _parse_value(raw.strip())
+    value = _parse_value(raw.strip(), key)
 
     node: Any = data
     walked: list[str] = []

@@ -15,6 +15,7 @@ import numpy as np
 from .instance import Instance, build_instance, effective_factors, newmark_constants
 from .model import GRAVITY, Scenario
 from .results import Frames, RunResult
+from .stability import describe, divergence_bounds
 from .track import slot_of
 
 _ENGINES: dict = {}
@@ -188,6 +189,8 @@ def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int
     fg = np.zeros((Bp, nd))
     x = np.zeros((Bp, nd))
     F = np.zeros((Bp, nw))
+    lim = np.zeros((Bp, 2))
+    xlim = np.zeros((Bp, nd))
     for k, inst in enumerate(padded):
         p, ip = _pack(inst)
         par[k] = [p[name] for name in PARAMS]
@@ -205,6 +208,8 @@ def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int
         Kv[k], Cv[k], fg[k] = veh.K, veh.C, veh.gravity
         minv[k] = 0.0 if veh.prescribed else 1.0 / veh.mass
         x[k], F[k] = inst.x0, inst.F0
+        f_lim, d_lim, xlim[k] = divergence_bounds(inst)
+        lim[k] = f_lim, d_lim
     c = newmark_constants(first.dt, first.scenario.numerics.newmark_gamma,
                           first.scenario.numerics.newmark_beta)
     eng.par.from_numpy(par)
@@ -247,6 +252,10 @@ def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int
     eng.dmax.from_numpy(np.full(Bp, -np.inf))
     eng.vmax.from_numpy(np.full(Bp, -np.inf))
     eng.hist.from_numpy(np.full(eng.hist.shape, np.nan))
+    eng.lim.from_numpy(lim)
+    eng.xlim.from_numpy(xlim)
+    eng.div_step.from_numpy(np.zeros(Bp, dtype=np.int32))
+    eng.div_value.from_numpy(np.zeros(Bp))
 
     n_max = max(i.n_total for i in insts)
     t_kernel = time.perf_counter()
@@ -266,6 +275,7 @@ def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int
     fmax, fmin = eng.fmax.to_numpy(), eng.fmin.to_numpy()
     dmax, vmax = eng.dmax.to_numpy(), eng.vmax.to_numpy()
     ip = eng.ipar.to_numpy()
+    div_step, div_value = eng.div_step.to_numpy(), eng.div_value.to_numpy()
     out = []
     for k, inst in enumerate(insts):
         nr = _n_rec(inst, record)
@@ -286,6 +296,9 @@ def _run_group(insts: list[Instance], progress, chunk_steps: int, done: list[int
             max_rail_deflection=float(dmax[k]),
             max_void_sleeper_displacement=float(vmax[k]) if nvk else float("nan"),
             diverged=bool(ip[k, IPARAMS.index("diverged")]),
+            diverged_reason=(describe(ip[k, IPARAMS.index("diverged")], int(div_step[k]),
+                                      float(div_value[k]), inst.dt)
+                             if ip[k, IPARAMS.index("diverged")] else None),
             dt=inst.dt, n_steps=inst.n_total, wall_time_s=wall,
             void_ballast_displacement=vb,
             vehicle_upper=h[:, 3 * nw + 2 * nv1 : 3 * nw + 2 * nv1 + nq].copy(),

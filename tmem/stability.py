@@ -1,0 +1,125 @@
+"""When an integration has blown up, and which time steps it cannot survive.
+
+Two guards against a diverged solution being reported as a result:
+
+* :func:`divergence_bounds`: the bounds that the engine checks every state against at every
+  step (tmem.engine). They are multiples of the case's own static response, far beyond any
+  physical dynamic amplification and far below what a blow-up reaches within a few steps:
+
+  - contact force: ``FORCE_MULTIPLE`` times the largest static wheel load (a DAF of 20;
+    measured DAFs over hanging sleepers are below 2);
+  - rail, sleeper and ballast-mass displacement (and the rail's rotation, in rad):
+    ``DISPLACEMENT_MULTIPLE`` times the largest static displacement of the track, plus twice
+    the largest void gap and the roughness amplitude (a hanging sleeper may fall through its
+    gap; the wheel follows the roughness);
+  - each vehicle DOF: the same multiple of its static displacement, or of the track's
+    (rotations: divided by the half wheelbase).
+
+* :func:`explicit_dt_limit`: the time step beyond which the explicit part of the scheme
+  (sleepers, ballast masses, pads, upper vehicle DOFs; tmem.engine steps 2, 3 and 5) is
+  unstable, from the stiffest explicit sub-system. Scenario validation refuses a larger
+  ``numerics.dt_s``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .model import Scenario
+
+__all__ = ["FORCE_MULTIPLE", "DISPLACEMENT_MULTIPLE", "QUANTITIES", "divergence_bounds",
+           "explicit_dt_limit", "describe"]
+
+FORCE_MULTIPLE = 20.0  # contact-force bound / largest static wheel load
+DISPLACEMENT_MULTIPLE = 50.0  # displacement bound / largest static displacement
+
+# tmem.engine.DIV_* codes -> the quantity that left its bound
+QUANTITIES = {1: "contact force", 2: "rail displacement", 3: "sleeper displacement",
+              4: "ballast-mass displacement", 5: "vehicle DOF"}
+_UNITS = {1: "N", 2: "m", 3: "m", 4: "m", 5: ""}
+
+
+def divergence_bounds(inst) -> tuple[float, float, np.ndarray]:
+    """Bounds of one instance (tmem.instance.Instance) from its static state:
+    (contact force [N], track displacement [m], per vehicle DOF [m or rad], shape (nd,))."""
+    sc = inst.scenario
+    y_rail = inst.u0[0::2] + inst.y_far[0]
+    static = [np.max(np.abs(y_rail)), np.max(np.abs(inst.ys0), initial=0.0),
+              np.max(np.abs(inst.yb0), initial=0.0), *(abs(y) for y in inst.y_far)]
+    d_track = float(max(static))
+    gap = max((v.gap for v in sc.voids), default=0.0)
+    amp = sc.irregularity.amplitude if sc.irregularity.kind == "sine" else 0.0
+    slack = 2.0 * (gap + amp)
+    track = DISPLACEMENT_MULTIPLE * d_track + slack
+    force = FORCE_MULTIPLE * float(np.max(inst.vehicle.static_loads))
+    x0 = np.abs(np.asarray(inst.x0, dtype=float))
+    nd = len(x0)
+    xlim = DISPLACEMENT_MULTIPLE * np.maximum(x0, d_track) + slack
+    if sc.vehicle.kind == "ten_dof":  # upper DOFs: car (bounce, pitch), bogies (bounce, pitch)
+        pitch = [1, 3, 5]
+        xlim[pitch] = DISPLACEMENT_MULTIPLE * max(float(np.max(x0[[0, 2, 4]])), d_track) \
+            / sc.vehicle.l2
+    if inst.vehicle.prescribed:
+        xlim = np.full(nd, np.inf)
+    return force, track, xlim
+
+
+def describe(code: int, step: int, value: float, dt: float) -> str:
+    """The reason a diverged instance gives: what left its bound, when, with which value."""
+    what = QUANTITIES.get(int(code), f"quantity {code}")
+    shown = "non-finite" if not math.isfinite(value) else f"{value:.4g} {_UNITS.get(int(code), '')}".strip()
+    return f"{what} out of bounds ({shown}) at step {step} (t = {step * dt:.6g} s)"
+
+
+def _explicit_limit(mass: float, stiffness: float, damping: float) -> float:
+    """Largest stable step [s] of velocity Verlet (central differences) for a mass on a spring
+    and a damper treated explicitly: dt < (2 / w) (sqrt(1 + z^2) - z), w^2 = k / m,
+    z = c / (2 m w) (Belytschko and Hughes, Computational Methods for Transient Analysis,
+    1983, ch. 2)."""
+    if mass <= 0.0 or stiffness <= 0.0:
+        return math.inf if damping <= 0.0 or mass <= 0.0 else 2.0 * mass / damping
+    w = math.sqrt(stiffness / mass)
+    z = damping / (2.0 * mass * w)
+    return 2.0 / w * (math.sqrt(1.0 + z * z) - z)
+
+
+def explicit_dt_limit(sc: Scenario) -> tuple[float, str]:
+    """Stability limit [s] of the explicit part and the sub-system that sets it.
+
+    Each explicit mass is taken on all the springs and dampers that act on it with its
+    neighbours held: a sleeper on pad and ballast (Eq. 1b), a ballast mass on ballast,
+    subgrade and twice the shear coupling on each side (Eq. 1d: 2 y_b - y_l - y_r, the
+    highest mode alternates), the upper vehicle DOFs on their suspensions, the wheel on its
+    primary suspension and the Hertz spring linearised at the static load,
+    dF/d delta = 3/2 F^(1/3) / G.
+    """
+    from .vehicle import vehicle_system
+
+    tr = sc.track
+    cases: list[tuple[float, str]] = []
+    if tr.has_sleepers:
+        cases.append((_explicit_limit(tr.m_s, tr.k1 + tr.k2, tr.c1 + tr.c2),
+                      "sleeper on pad and ballast"))
+    if tr.has_ballast_mass:
+        cases.append((_explicit_limit(tr.m_b, tr.k2 + tr.k3 + 4.0 * tr.k_bs,
+                                      tr.c2 + tr.c3 + 4.0 * tr.c_bs),
+                      "ballast mass on ballast, subgrade and shear"))
+    veh = vehicle_system(sc.vehicle)
+    if not veh.prescribed:
+        nq = veh.n_upper
+        k_contact = 0.0
+        if sc.contact.kind == "hertz":
+            p = float(np.max(veh.static_loads))
+            k_contact = 1.5 * p ** (1.0 / 3.0) / sc.contact.G
+        else:
+            k_contact = sc.contact.k_H
+        for r in range(veh.n_dof):
+            k = float(veh.K[r, r]) + (k_contact if r >= nq else 0.0)
+            c = float(veh.C[r, r])
+            label = "wheel on suspension and Hertz contact" if r >= nq else "vehicle body on its suspension"
+            cases.append((_explicit_limit(float(veh.mass[r]), k, c), label))
+    if not cases:
+        return math.inf, "no explicit sub-system"
+    return min(cases, key=lambda c: c[0])
