@@ -18,6 +18,7 @@ the end, and also after an interrupt (covering the batches done so far).
 from __future__ import annotations
 
 import functools
+import hashlib
 import io
 import json
 import os
@@ -30,8 +31,11 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from . import __version__
-from .ensemble import (MonteCarloSpec, atomic_write_bytes, batch_ids, load_montecarlo,
-                       n_batches, run_metadata, run_samples)
+from .outputs import json_ready
+from .ensemble import (RUN_IDENTITY, MonteCarloSpec, atomic_write_bytes, batch_ids,
+                       load_montecarlo, montecarlo_from_data, n_batches, run_metadata,
+                       run_samples)
+from .outdir import OutDirError, check_out_dir, remove_outputs
 
 
 class CampaignError(Exception):
@@ -186,13 +190,51 @@ _TYPES = {
 }
 
 
-def _table(rows: list[dict], meta: dict) -> pa.Table:
+def _table(rows: list[dict], meta: dict, k: int | None = None) -> pa.Table:
     """Rows -> table with a fixed schema (a batch whose samples have no voids must still
-    give list<int64> void columns, or batches would not concatenate)."""
+    give list<int64> void columns, or batches would not concatenate). A batch (``k``) also
+    carries its identity: the run's id, its index and a checksum of its rows."""
     names = list(rows[0]) if rows else []
     schema = pa.schema([(k, _TYPES.get(k, pa.float64())) for k in names],
                        metadata={b"tmem": json.dumps(meta).encode()})
-    return pa.Table.from_pylist(rows, schema=schema)
+    table = pa.Table.from_pylist(rows, schema=schema)
+    if k is None:
+        return table
+    ident = dict(run_id=meta["run_id"], batch=k, checksum=_checksum(table))
+    return table.replace_schema_metadata({**table.schema.metadata,
+                                          b"tmem_batch": json.dumps(ident).encode()})
+
+
+def _checksum(table: pa.Table) -> str:
+    """Digest of a batch's rows (values as JSON, NaN included)."""
+    text = json.dumps(table.to_pylist(), sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def batch_problem(path: Path, meta: dict, spec: MonteCarloSpec, k: int) -> str | None:
+    """Why the batch file ``path`` is not batch ``k`` of this run (None: it is): unreadable,
+    of another run, another batch, other samples, or rows that do not match its checksum."""
+    try:
+        table = pq.read_table(path)
+    except Exception as exc:  # pyarrow raises several kinds for a damaged file
+        return f"unreadable ({type(exc).__name__}: {str(exc)[:80]})"
+    raw = (table.schema.metadata or {}).get(b"tmem_batch")
+    try:
+        ident = json.loads(raw) if raw else None
+    except ValueError:
+        ident = None
+    if not isinstance(ident, dict):
+        return "carries no batch identity"
+    if ident.get("run_id") != meta["run_id"]:
+        return "belongs to another run (other scenario, seed, samples or batch size)"
+    if ident.get("batch") != k:
+        return f"is batch {ident.get('batch')!r}, not {k}"
+    if "sample_id" not in table.column_names or \
+            table.column("sample_id").to_pylist() != list(batch_ids(spec, k)):
+        return "holds other samples than its batch"
+    if ident.get("checksum") != _checksum(table.replace_schema_metadata(None)):
+        return "rows do not match its checksum"
+    return None
 
 
 def _write_parquet(path: Path, table: pa.Table) -> None:
@@ -201,41 +243,97 @@ def _write_parquet(path: Path, table: pa.Table) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
-def prepare(path, overrides: Sequence[str], out: Path, resume: bool):
+# run.json key -> what sets it on the command line
+_FLAGS = {"samples": "--samples", "seed": "--seed", "batch_size": "--batch",
+          "scenario": "the scenario (file or --set)", "tmem_version": "the tmem version"}
+
+
+def read_run_json(out: Path) -> dict:
+    """The run.json of a Monte Carlo run in ``out``; CampaignError if missing or damaged."""
+    path = out / "run.json"
+    if not path.is_file():
+        raise CampaignError(f"--out {out}: holds no Monte Carlo run (no run.json): nothing to "
+                            "resume")
+    try:
+        old = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise CampaignError(f"--out {out}: run.json cannot be read ({type(exc).__name__}: "
+                            f"{exc}): start afresh with --overwrite or choose another --out") from None
+    if not isinstance(old, dict) or not isinstance(old.get("input"), dict) or \
+            any(k not in old for k in RUN_IDENTITY):
+        raise CampaignError(f"--out {out}: run.json is not a run.json of this tmem: start afresh "
+                            "with --overwrite or choose another --out")
+    return old
+
+
+def _comparable(meta: dict, key: str):
+    """run.json's ``key``; the scenario without the samples, seed and batch size it repeats
+    (a differing flag is named once, as the flag)."""
+    value = meta.get(key)
+    if key == "scenario" and isinstance(value, dict) and isinstance(value.get("montecarlo"), dict):
+        mc = {k: v for k, v in value["montecarlo"].items() if k not in _FLAGS}
+        value = {**value, "montecarlo": mc}
+    return value
+
+
+def prepare(path, overrides: Sequence[str], out: Path, resume: bool, overwrite: bool = False):
     """Validate the scenario and the output directory; returns (base, spec, resolved, meta).
-    Nothing is written."""
-    base, spec, resolved = load_montecarlo(path, overrides)
+    Nothing is written.
+
+    ``resume``: ``path`` None takes the scenario, samples, seed and batch size from
+    ``out/run.json``; a scenario, ``--set`` or flag (in ``overrides``) that changes any of
+    them is refused, naming it."""
+    try:
+        check_out_dir(out, "montecarlo", overwrite=overwrite, resume=resume)
+    except OutDirError as exc:
+        raise CampaignError(str(exc)) from None
+    old = read_run_json(out) if resume else None
+    if old is not None and path is None:
+        base, spec, resolved = montecarlo_from_data(old["input"], str(out / "run.json"),
+                                                    overrides, name=old["scenario"].get("name"))
+    else:
+        base, spec, resolved = load_montecarlo(path, overrides)
     meta = run_metadata(resolved, spec)
-    run_file = out / "run.json"
-    if run_file.exists():
-        old = json.loads(run_file.read_text())
-        if not resume:
-            raise CampaignError(f"{out} already holds a Monte Carlo run: pass --resume to "
-                                "complete it, or choose another --out")
-        if old != json.loads(json.dumps(meta)):
-            diff = sorted(k for k in meta if old.get(k) != json.loads(json.dumps(meta)).get(k))
-            raise CampaignError(f"{out} holds a different run (differs in: {', '.join(diff)}); "
-                                "resume needs the same scenario, seed, samples and batch size")
-    elif out.exists() and any(out.iterdir()) and not resume:
-        raise CampaignError(f"{out} exists and is not empty: choose another --out")
+    if old is not None:
+        diff = [k for k in RUN_IDENTITY if _comparable(old, k) != _comparable(meta, k)]
+        if diff:
+            shown = ", ".join(f"{_FLAGS[k]} ({old[k]} in the run, {meta[k]} given)"
+                              if k not in ("scenario",) else _FLAGS[k] for k in diff)
+            raise CampaignError(f"--out {out} holds a different run: {shown} differ. --resume "
+                                "takes them from run.json: leave them out")
     return base, spec, resolved, meta
 
 
 def run(base: dict, spec: MonteCarloSpec, resolved: dict, meta: dict, out: Path,
-        progress: Callable[[int, int], None] | None = None, executor=None) -> None:
-    """Run every batch not yet on disk. ``progress(samples_done, samples_total)``."""
+        progress: Callable[[int, int], None] | None = None, executor=None,
+        report: Callable[[str], None] | None = None, overwrite: bool = False) -> None:
+    """Run every batch not yet on disk. ``progress(samples_done, samples_total)``;
+    ``report(message)`` hears of batch files found damaged or foreign (they are recomputed).
+    Call with ``out``'s lock held (tmem.outdir.OutDirLock); ``overwrite`` first removes the
+    outputs of a previous run."""
     out.mkdir(parents=True, exist_ok=True)
+    if overwrite:
+        remove_outputs(out, "montecarlo")
     atomic_write_bytes(out / "run.json", json.dumps(meta, indent=2).encode())
     bdir = out / "batches"
     bdir.mkdir(exist_ok=True)
-    todo = [(k, batch_ids(spec, k)) for k in range(n_batches(spec))
-            if not (bdir / f"batch_{k:05d}.parquet").exists()]
+    todo = []
+    for k in range(n_batches(spec)):
+        path = bdir / f"batch_{k:05d}.parquet"
+        if path.exists():
+            problem = batch_problem(path, meta, spec, k)
+            if problem is None:
+                continue
+            if report:
+                report(f"{path}: {problem}: recomputing it")
+            path.unlink()
+        todo.append((k, batch_ids(spec, k)))
     done_before = spec.samples - sum(len(ids) for _, ids in todo)
     finished = [done_before]
     sizes = dict(todo)
 
     def on_done(k, rows):
-        _write_parquet(bdir / f"batch_{k:05d}.parquet", _table(rows, meta))
+        _write_parquet(bdir / f"batch_{k:05d}.parquet", _table(rows, meta, k))
         finished[0] += len(rows)
         if progress:
             progress(finished[0], spec.samples)
@@ -258,7 +356,8 @@ def finalize(out: Path, spec: MonteCarloSpec, meta: dict) -> dict:
     from .stats import summarize
 
     files = sorted((out / "batches").glob("batch_*.parquet"))
-    tables = [pq.read_table(f) for f in files]
+    tables = [pq.read_table(f).replace_schema_metadata(None) for f in files
+              if batch_problem(f, meta, spec, int(f.stem.split("_")[1])) is None]
     if tables:
         table = pa.concat_tables(tables).sort_by("sample_id")
     else:
@@ -286,12 +385,10 @@ def finalize(out: Path, spec: MonteCarloSpec, meta: dict) -> dict:
                               band_edges_kmh=edges, sample_id=ids)
             summary.update(stats)
             write_plots(out, daf, speed, stats, spec.thresholds)
-    summary["metadata"] = meta
-    atomic_write_bytes(out / "summary.json", json.dumps(summary, indent=2, default=_json).encode())
+        else:
+            summary["statistics"] = None
+            summary["statistics_reason"] = "every sample diverged"
+    summary["metadata"] = {k: v for k, v in meta.items() if k != "input"}
+    text = json.dumps(json_ready(summary), indent=2, allow_nan=False)
+    atomic_write_bytes(out / "summary.json", text.encode())
     return summary
-
-
-def _json(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(type(o))

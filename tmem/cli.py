@@ -268,7 +268,8 @@ def montecarlo(
     out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")] = Path(
         "tmem_montecarlo"),
     resume: Annotated[bool, typer.Option(
-        "--resume", help="Complete an interrupted run in --out (finished batches are kept).")] = False,
+        "--resume", help="Complete an interrupted run in --out (finished batches are kept): "
+        "the scenario, --samples, --seed and --batch come from its run.json.")] = False,
     set_: Annotated[Optional[list[str]], typer.Option(
         "--set", help="Override a scenario key, dotted.key=value (value read as TOML).")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print the summary as JSON only.")] = False,
@@ -284,6 +285,8 @@ def montecarlo(
     local_workers: Annotated[Optional[int], typer.Option(
         "--local-workers", min=1, help="Run the batches on a local Dask cluster of N worker "
         "processes (one thread each; TMEM_THREADS = cores / N unless set); needs tmem[dask].")] = None,
+    overwrite: Overwrite = False,
+    dry_run: DryRun = False,
 ) -> None:
     """DAF statistics over random void patterns and speeds (the main job).
 
@@ -292,24 +295,38 @@ def montecarlo(
     With --rerun, the most severe samples are re-run with recording on and written, with
     the DAF distribution of all samples, to a Rerun recording. With --scheduler or
     --local-workers the batches run as Dask tasks, with the same samples and resume.
+    Exits 3 if every sample diverged, 130 if interrupted.
     """
-    from .campaign import CampaignError, finalize, prepare, run as run_campaign
+    from .campaign import CampaignError, prepare
 
     if scheduler is not None and local_workers is not None:
-        typer.echo("error: --scheduler and --local-workers exclude each other", err=True)
-        raise typer.Exit(code=2)
+        raise _fail("--scheduler and --local-workers exclude each other")
+    if resume and overwrite:
+        raise _fail("--resume and --overwrite exclude each other")
 
-    path = scenario or _bundled("montecarlo_default.toml")
+    path = scenario or (None if resume else _bundled("montecarlo_default.toml"))
     overrides = list(set_ or ())
     for flag, value in (("samples", samples), ("seed", seed), ("batch_size", batch)):
         if value is not None:
             overrides.append(f"montecarlo.{flag}={value}")
     try:
-        base, spec, resolved, meta = prepare(path, overrides, out, resume)
+        base, spec, resolved, meta = prepare(path, overrides, out, resume, overwrite)
     except (ScenarioError, CampaignError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(code=2) from None
+        raise _fail(str(exc)) from None
     _check_rerun(rerun_file)
+    if dry_run:
+        typer.echo(f"valid: {spec.samples} samples in {-(-spec.samples // spec.batch_size)} "
+                   f"batches of {spec.batch_size}")
+        return
+    with _locked(out):
+        _montecarlo(base, spec, resolved, meta, out, json_out, rerun_file, rerun_samples,
+                    rerun_every, spawn, scheduler, local_workers, overwrite)
+
+
+def _montecarlo(base, spec, resolved, meta, out, json_out, rerun_file, rerun_samples,
+                rerun_every, spawn, scheduler, local_workers, overwrite) -> None:
+    """The body of ``tmem montecarlo`` once everything is validated and --out is locked."""
+    from .campaign import finalize, run as run_campaign
 
     interrupted = False
     recorded = None
@@ -326,19 +343,24 @@ def montecarlo(
             try:  # before anything is written: a failure here leaves --out as it was
                 executor = DaskExecutor.start(scheduler, local_workers)
             except ExecutorError as exc:
-                typer.echo(f"error: {exc}", err=True)
-                raise typer.Exit(code=2) from None
+                raise _fail(str(exc)) from None
             typer.echo(executor.describe(), err=True)
         with bar:
             try:
                 run_campaign(base, spec, resolved, meta, out, progress=progress,
-                             executor=executor)
+                             executor=executor, overwrite=overwrite,
+                             report=lambda m: typer.echo(f"warning: {m}", err=True))
             except KeyboardInterrupt:
                 interrupted = True
             finally:
                 if executor is not None:
                     executor.close()
-        summary = finalize(out, spec, meta)
+        try:
+            summary = finalize(out, spec, meta)
+        except KeyboardInterrupt:
+            typer.echo(f"interrupted while merging the batches: the finished batches are kept; "
+                       f"complete the run with --resume --out {out}", err=True)
+            raise typer.Exit(code=EXIT_INTERRUPTED) from None
         if rerun_file is not None and not interrupted and summary.get("n"):
             from .recording import record_worst_samples
 
@@ -346,7 +368,9 @@ def montecarlo(
             _, recorded = record_worst_samples(out, base, spec, rerun_file, rerun_samples,
                                                every=rerun_every, spawn=spawn)
     if json_out:
-        typer.echo(json.dumps(summary, default=str))
+        from .outputs import json_ready
+
+        typer.echo(json.dumps(json_ready(summary), allow_nan=False))
     else:
         from .stats import format_summary
 
@@ -362,7 +386,11 @@ def montecarlo(
     if interrupted:
         typer.echo(f"interrupted: {summary['samples_done']} of {spec.samples} samples done; "
                    f"complete the run with --resume --out {out}", err=True)
-        raise typer.Exit(code=130)
+        raise typer.Exit(code=EXIT_INTERRUPTED)
+    if summary.get("n") is None and summary["complete"] and summary.get("diverged"):
+        typer.echo(f"error: every one of the {spec.samples} samples diverged: no statistics "
+                   "(a smaller numerics.dt_s may help)", err=True)
+        raise typer.Exit(code=EXIT_DIVERGED)
 
 
 def _progress_bar(total: int):
@@ -408,13 +436,15 @@ def sweep(
     rerun_file: RerunFile = None,
     rerun_every: RerunEvery = None,
     spawn: Spawn = False,
+    overwrite: Overwrite = False,
 ) -> None:
     """Pattern x speed grid of the paper's section 4.2 cases, run as one batched ensemble.
 
     Writes sweep.csv (one row per case and speed), fig6_contact_force.png (cases 1-6 at one
     speed) and fig7_daf.png (DAF per case for every speed) into --out; prints the DAF table.
     With --rerun, the figure's cases are re-run with every step recorded and written, with
-    the DAF of every case against the speed, to a Rerun recording.
+    the DAF of every case against the speed, to a Rerun recording. Exits 3 if every
+    instance diverged.
     """
     from .sweep import GridError, build_grid, parse_cases, parse_speeds, run_sweep, write_outputs
 
@@ -423,8 +453,18 @@ def sweep(
         grid_cases, speeds = parse_cases(cases), parse_speeds(speeds_kmh)
         points = build_grid(scenario, grid_cases, speeds, set_ or (), figure_speed_kmh)
     except (GridError, ScenarioError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(code=2) from None
+        raise _fail(str(exc)) from None
+    _check_out(out, "sweep", overwrite)
+    with _locked(out, "sweep" if overwrite else None):
+        rows = _sweep(out, grid_cases, speeds, points, rerun_file, rerun_every, spawn)
+    if rows and all(r.diverged for r in rows):
+        typer.echo("error: every instance diverged: no results", err=True)
+        raise typer.Exit(code=EXIT_DIVERGED)
+
+
+def _sweep(out, grid_cases, speeds, points, rerun_file, rerun_every, spawn):
+    """The body of ``tmem sweep`` once everything is validated and --out is locked."""
+    from .sweep import run_sweep, write_outputs
 
     typer.echo(f"sweep: {len(grid_cases)} cases x {len(speeds)} speeds = {len(points)} "
                "instances in one batch", err=True)
@@ -446,6 +486,7 @@ def sweep(
         typer.echo("recorded           "
                    + ", ".join(f"case {p.case} at {p.speed_kmh:g} km/h" for p in chosen), err=True)
         _recorded(rerun_file, spawn)
+    return rows
 
 
 def _steps_progress_bar():

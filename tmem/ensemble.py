@@ -35,9 +35,11 @@ unit of work and of checkpointing) is the sample ids ``[k B, (k + 1) B)``.
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 import math
 import os
+import re
 import tomllib
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -126,7 +128,7 @@ def _dist(data: Any, key: str, fail, allowed: tuple[str, ...], integer: bool = F
     def num(k):
         v = data[k]
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise fail(f"{key}.{k}", f"expected a number, got {v!r}")
+            raise fail(f"{key}.{k}", f"expected a finite number, got {v!r}")
         if integer and kind in ("fixed",) and int(v) != v:
             raise fail(f"{key}.{k}", f"expected an integer, got {v!r}")
         return float(v)
@@ -150,13 +152,14 @@ def _dist(data: Any, key: str, fail, allowed: tuple[str, ...], integer: bool = F
         med, sig = num("median"), num("sigma")
         if med <= 0:
             raise fail(f"{key}.median", f"must be > 0, got {med:g}")
-        if sig < 0:
-            raise fail(f"{key}.sigma", f"must be >= 0, got {sig:g}")
+        if not 0 <= sig <= 3:  # sigma of log(value): 3 spans a factor 400 either way
+            raise fail(f"{key}.sigma", f"must be in [0, 3], got {sig:g}")
+        in_bounds("median", med)
         return Distribution("lognormal", median=med, sigma=sig)
     if kind == "poisson":
         m = num("mean")
-        if m < 0:
-            raise fail(f"{key}.mean", f"must be >= 0, got {m:g}")
+        if not 0 <= m <= 1000:
+            raise fail(f"{key}.mean", f"must be in [0, 1000], got {m:g}")
         return Distribution("poisson", mean=m)
     vals, wts = data["values"], data["weights"]
     if not isinstance(vals, list) or not vals:
@@ -164,12 +167,13 @@ def _dist(data: Any, key: str, fail, allowed: tuple[str, ...], integer: bool = F
     if not isinstance(wts, list) or len(wts) != len(vals):
         raise fail(f"{key}.weights", f"expected a list of {len(vals)} weights")
     for k, v in enumerate(vals):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and int(v) != v):
-            raise fail(f"{key}.values", f"entry {k}: expected {'an integer' if integer else 'a number'}, got {v!r}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                or (integer and int(v) != v):
+            raise fail(f"{key}.values", f"entry {k}: expected {'an integer' if integer else 'a finite number'}, got {v!r}")
         in_bounds("values", float(v))
     for k, w in enumerate(wts):
-        if isinstance(w, bool) or not isinstance(w, (int, float)) or w < 0:
-            raise fail(f"{key}.weights", f"entry {k}: expected a number >= 0, got {w!r}")
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w) or w < 0:
+            raise fail(f"{key}.weights", f"entry {k}: expected a finite number >= 0, got {w!r}")
     if abs(sum(wts) - 1.0) > 1e-9:
         raise fail(f"{key}.weights", f"probabilities must sum to 1, they sum to {sum(wts):g}")
     return Distribution("table", values=tuple(int(v) if integer else float(v) for v in vals),
@@ -181,13 +185,22 @@ _MC_KEYS = {"samples", "seed", "batch_size", "thresholds", "speed_band_width_kmh
 _VOID_KEYS = {"layout", "window", "count", "max_count", "cluster_size", "gap_m", "loss"}
 
 
-def _int(mc: dict, name: str, key: str, default, fail, minimum: int) -> int:
+def _int(mc: dict, name: str, key: str, default, fail, minimum: int,
+         maximum: int = 2**63 - 1) -> int:
     v = mc.get(name, default)
     if isinstance(v, bool) or not isinstance(v, int):
         raise fail(key, f"expected an integer, got {v!r}")
-    if v < minimum:
-        raise fail(key, f"must be >= {minimum}, got {v}")
+    if not minimum <= v <= maximum:
+        raise fail(key, f"must be in [{minimum}, {maximum}], got {v}")
     return v
+
+
+def _number(mc: dict, name: str, key: str, default, fail, low: float, high: float) -> float:
+    v = mc.get(name, default)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+            or not low <= v <= high:
+        raise fail(key, f"must be a number in [{low:g}, {high:g}], got {v!r}")
+    return float(v)
 
 
 def parse_spec(mc: Any, fail) -> MonteCarloSpec:
@@ -196,20 +209,17 @@ def parse_spec(mc: Any, fail) -> MonteCarloSpec:
     for k in mc:
         if k not in _MC_KEYS:
             raise fail(f"montecarlo.{k}", f"unknown key (expected one of {', '.join(sorted(_MC_KEYS))})")
-    samples = _int(mc, "samples", "montecarlo.samples", 1000, fail, 1)
+    samples = _int(mc, "samples", "montecarlo.samples", 1000, fail, 1, 10**8)
     seed = _int(mc, "seed", "montecarlo.seed", 0, fail, 0)
-    batch = _int(mc, "batch_size", "montecarlo.batch_size", 256, fail, 1)
+    batch = _int(mc, "batch_size", "montecarlo.batch_size", 256, fail, 1, 65536)
     thr = mc.get("thresholds", [1.2, 1.3, 1.5])
     if not isinstance(thr, list) or not all(isinstance(t, (int, float)) and not isinstance(t, bool)
-                                            and t > 0 for t in thr):
-        raise fail("montecarlo.thresholds", f"expected a list of positive numbers, got {thr!r}")
-    band = mc.get("speed_band_width_kmh", 25.0)
-    if isinstance(band, bool) or not isinstance(band, (int, float)) or band <= 0:
-        raise fail("montecarlo.speed_band_width_kmh", f"must be a number > 0, got {band!r}")
-    ptl = mc.get("tensionless_ballast_probability", 0.0)
-    if isinstance(ptl, bool) or not isinstance(ptl, (int, float)) or not 0 <= ptl <= 1:
-        raise fail("montecarlo.tensionless_ballast_probability",
-                   f"must be a probability in [0, 1], got {ptl!r}")
+                                            and math.isfinite(t) and 0 < t <= 100 for t in thr):
+        raise fail("montecarlo.thresholds", f"expected a list of DAF values in (0, 100], got {thr!r}")
+    band = _number(mc, "speed_band_width_kmh", "montecarlo.speed_band_width_kmh", 25.0, fail,
+                   0.1, 1000.0)
+    ptl = _number(mc, "tensionless_ballast_probability", "montecarlo.tensionless_ballast_probability",
+                  0.0, fail, 0.0, 1.0)
     speed = _dist(mc.get("speed_kmh"), "montecarlo.speed_kmh", fail, ("fixed", "uniform", "table"),
                   bounds=(1.0, 1000.0))
     vd = mc.get("voids", {})
@@ -223,18 +233,19 @@ def parse_spec(mc: Any, fail) -> MonteCarloSpec:
         raise fail("montecarlo.voids.layout", f"expected 'independent' or 'clusters', got {layout!r}")
     window = vd.get("window", [0, 0])
     if (not isinstance(window, list) or len(window) != 2
-            or not all(isinstance(w, int) and not isinstance(w, bool) for w in window)
+            or not all(isinstance(w, int) and not isinstance(w, bool) and abs(w) <= 100000
+                       for w in window)
             or window[1] < window[0]):
         raise fail("montecarlo.voids.window", f"expected [first, last] sleeper indices with "
                                               f"first <= last, got {window!r}")
     count = _dist(vd.get("count", {"distribution": "fixed", "value": 1}), "montecarlo.voids.count",
-                  fail, ("fixed", "poisson", "table"), integer=True, bounds=(0, 1e6))
-    max_count = _int(vd, "max_count", "montecarlo.voids.max_count", 8, fail, 0)
+                  fail, ("fixed", "poisson", "table"), integer=True, bounds=(0, 1000))
+    max_count = _int(vd, "max_count", "montecarlo.voids.max_count", 8, fail, 0, 1000)
     size = _dist(vd.get("cluster_size", {"distribution": "fixed", "value": 1}),
                  "montecarlo.voids.cluster_size", fail, ("fixed", "table"), integer=True,
-                 bounds=(1, 1e6))
+                 bounds=(1, 1000))
     gap = _dist(vd.get("gap_m", {"distribution": "fixed", "value": 0.0}), "montecarlo.voids.gap_m",
-                fail, ("fixed", "uniform", "lognormal"), bounds=(0.0, 1.0))
+                fail, ("fixed", "uniform", "lognormal"), bounds=(0.0, 0.05))
     loss = _dist(vd.get("loss", {"distribution": "fixed", "value": 1.0}), "montecarlo.voids.loss",
                  fail, ("fixed", "uniform"), bounds=(0.0, 1.0))
     return MonteCarloSpec(samples, seed, batch, tuple(float(t) for t in thr), float(band),
@@ -250,15 +261,18 @@ def load_montecarlo(path: str | Path, overrides=()) -> tuple[dict, MonteCarloSpe
     speeds and voids on the first and last sleeper a sample can reach. Raises ScenarioError.
     """
     path = Path(path)
-    source = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-        data = tomllib.loads(text)
-    except OSError as exc:
-        raise ScenarioError("<file>", f"cannot read scenario file: {exc.strerror or exc}", source) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError("<toml>", f"invalid TOML: {exc}", source) from None
+    data, text = read_toml(path)
+    return montecarlo_from_data(data, str(path), overrides, text)
+
+
+def montecarlo_from_data(data: dict, source: str, overrides=(), text: str = "",
+                         name: str | None = None) -> tuple[dict, MonteCarloSpec, dict]:
+    """:func:`load_montecarlo` of a scenario already read (``text``: its file, for line
+    numbers; ``name``: the default name, else the file's stem)."""
+    path = Path(source)
+    data = copy.deepcopy(data)
     overridden = [_apply_override(data, item) for item in overrides]
+    given = copy.deepcopy(data)  # the input as validated: what run.json keeps for --resume
     lines = _key_lines(text)
 
     def fail(key: str, message: str) -> ScenarioError:
@@ -295,8 +309,9 @@ def load_montecarlo(path: str | Path, overrides=()) -> tuple[dict, MonteCarloSpe
     resolved.pop("speed_kmh", None)
     resolved.pop("speed_mps", None)
     resolved.pop("voids", None)
-    resolved["name"] = path.stem if not base.get("name") else base["name"]
+    resolved["name"] = base.get("name") or name or path.stem
     resolved["montecarlo"] = _spec_dict(spec)
+    resolved["input"] = given
     return base, spec, resolved
 
 
@@ -406,12 +421,53 @@ def n_batches(spec: MonteCarloSpec) -> int:
     return (spec.samples + spec.batch_size - 1) // spec.batch_size
 
 
+# the keys of run.json that identify a run (the input it came from is kept but not compared)
+RUN_IDENTITY = ("tmem_version", "scenario", "samples", "seed", "batch_size")
+
+
 def run_metadata(resolved: dict, spec: MonteCarloSpec) -> dict:
-    return dict(tmem_version=__version__, scenario=resolved, samples=spec.samples,
+    """What run.json holds: the run's identity (RUN_IDENTITY) and ``input``, the scenario
+    data as validated (file and overrides), from which ``--resume`` rebuilds the run."""
+    resolved = dict(resolved)
+    given = resolved.pop("input", None)
+    meta = dict(tmem_version=__version__, scenario=resolved, samples=spec.samples,
                 seed=spec.seed, batch_size=spec.batch_size)
+    meta = json.loads(json.dumps(meta))
+    meta["run_id"] = run_id(meta)
+    meta["input"] = given
+    return meta
+
+
+def run_id(meta: dict) -> str:
+    """A digest of the run's identity: batch files carry it."""
+    ident = {k: meta.get(k) for k in RUN_IDENTITY}
+    return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def read_toml(path: Path) -> tuple[dict, str]:
+    """(data, text) of a TOML file; ScenarioError for a file that cannot be read (missing,
+    binary, not UTF-8) or is not TOML (with the line)."""
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        reason = getattr(exc, "strerror", None) or exc
+        raise ScenarioError("<file>", f"cannot read scenario file: {reason}", source) from None
+    try:
+        return tomllib.loads(text), text
+    except tomllib.TOMLDecodeError as exc:
+        match = re.search(r"line (\d+)", str(exc))
+        raise ScenarioError("<toml>", f"invalid TOML: {exc}", source,
+                            int(match.group(1)) if match else None) from None
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write to ``path.tmp-<pid>`` and rename: a reader never sees a half-written file, and
+    an interrupt leaves no temporary file."""
     tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()

@@ -85,6 +85,9 @@ def parse_cases(text: str) -> list[int]:
     return sorted(cases)
 
 
+MAX_SPEEDS = 1000  # speeds of one sweep (each is an instance per case)
+
+
 def parse_speeds(text: str) -> list[float]:
     """Speeds [km/h]: ``"200:400:20"`` (start:stop:step, stop included), ``"320"`` or
     ``"200,320,400"``. Every speed must be > 0."""
@@ -106,6 +109,9 @@ def parse_speeds(text: str) -> list[float]:
         if stop < start:
             raise GridError("--speeds-kmh", f"stop {stop:g} is below start {start:g}")
         n = int(math.floor((stop - start) / step + 1e-9)) + 1
+        if n > MAX_SPEEDS:
+            raise GridError("--speeds-kmh", f'"{text}" gives {n:.3g} speeds, more than '
+                            f"{MAX_SPEEDS}: take a larger step")
         speeds = [start + k * step for k in range(n)]
     else:
         speeds = parts
