@@ -110,6 +110,8 @@ class MonteCarloSpec:
 # ------------------------------------------------------------------------------ parsing
 def _dist(data: Any, key: str, fail, allowed: tuple[str, ...], integer: bool = False,
           bounds: tuple[float, float] | None = None) -> Distribution:
+    if data is None:
+        raise fail(key, f"required table is missing (a distribution: {' | '.join(allowed)})")
     if not isinstance(data, dict):
         raise fail(key, f"expected a table with 'distribution' ({' | '.join(allowed)})")
     kind = data.get("distribution")
