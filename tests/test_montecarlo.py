@@ -478,7 +478,7 @@ def test_reusing_an_output_directory_needs_resume(ensemble, tmp_path):
     (other / "notes.txt").write_text("mine")
     result = _mc(*ENSEMBLE, "--out", other)
     assert result.exit_code == 2, result.output
-    assert "not empty" in result.stderr
+    assert "not tmem montecarlo outputs (notes.txt)" in result.stderr
     assert _snapshot(other) == {Path("notes.txt"): b"mine"}
 
 

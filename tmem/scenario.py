@@ -160,6 +160,9 @@ _TOP_KEYS = [
 RANGES: dict[str, tuple[float, float]] = {
     "speed_kmh": (1.0, 1000.0),  # walking pace to beyond any train
     "speed_mps": (0.25, 280.0),
+    # the Winkler track (verification only) is run up to its critical speed, ~1000 m/s
+    "winkler.speed_kmh": (1.0, 5400.0),
+    "winkler.speed_mps": (0.25, 1500.0),
     "track.sleeper_spacing_m": (0.3, 1.5),
     "track.pad_stiffness_N_m": (1e6, 1e10),  # soft to stiff pads: 20 MN/m .. 1 GN/m
     "track.pad_damping_Ns_m": (0.0, 1e7),
@@ -284,7 +287,8 @@ class _Table:
             raise self.fail(self.key(name), "required key is missing")
         return default
 
-    def number(self, name: str, default: Any = _REQUIRED, check=_positive) -> float:
+    def number(self, name: str, default: Any = _REQUIRED, check=_positive,
+               range_key: str | None = None) -> float:
         value = self._get(name, default)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.fail(self.key(name), f"expected a number, got {_type_name(value)} {value!r}")
@@ -295,7 +299,7 @@ class _Table:
         if problem:
             raise self.fail(self.key(name), problem)
         if name in self.data:  # derived defaults are checked through the keys they come from
-            problem = _range_problem(self.key(name), value)
+            problem = _range_problem(range_key or self.key(name), value)
             if problem:
                 raise self.fail(self.key(name), problem)
         self.resolved[name] = value
@@ -662,7 +666,9 @@ def _build(data: dict, default_name: str, fail) -> tuple[Scenario, dict]:
     if not (has_kmh or has_mps):
         raise fail("speed_kmh", "required key is missing (give speed_kmh or speed_mps)")
     speed_key = "speed_kmh" if has_kmh else "speed_mps"
-    speed_value = top.number(speed_key)
+    track_kind = data["track"].get("kind") if isinstance(data.get("track"), dict) else None
+    speed_value = top.number(speed_key, range_key=f"winkler.{speed_key}" if track_kind == "winkler"
+                             else None)
     speed = speed_value / 3.6 if has_kmh else speed_value  # [m/s]
 
     for section in ("track", "vehicle"):
