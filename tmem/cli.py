@@ -318,13 +318,25 @@ def montecarlo(
         typer.echo(f"valid: {spec.samples} samples in {-(-spec.samples // spec.batch_size)} "
                    f"batches of {spec.batch_size}")
         return
-    with _locked(out):
-        _montecarlo(base, spec, resolved, meta, out, json_out, rerun_file, rerun_samples,
-                    rerun_every, spawn, scheduler, local_workers, overwrite)
+    executor = None
+    if scheduler is not None or local_workers is not None:
+        from .campaign import DaskExecutor, ExecutorError
+
+        try:  # before anything is written: a failure here leaves --out as it was
+            executor = DaskExecutor.start(scheduler, local_workers)
+        except ExecutorError as exc:
+            raise _fail(str(exc)) from None
+    try:
+        with _locked(out):
+            _montecarlo(base, spec, resolved, meta, out, json_out, rerun_file, rerun_samples,
+                        rerun_every, spawn, executor, overwrite)
+    finally:
+        if executor is not None:
+            executor.close()
 
 
 def _montecarlo(base, spec, resolved, meta, out, json_out, rerun_file, rerun_samples,
-                rerun_every, spawn, scheduler, local_workers, overwrite) -> None:
+                rerun_every, spawn, executor, overwrite) -> None:
     """The body of ``tmem montecarlo`` once everything is validated and --out is locked."""
     from .campaign import finalize, run as run_campaign
 
@@ -336,14 +348,7 @@ def _montecarlo(base, spec, resolved, meta, out, json_out, rerun_file, rerun_sam
             bar = contextlib.nullcontext()
         else:
             bar, progress = _progress_bar(spec.samples)
-        executor = None
-        if scheduler is not None or local_workers is not None:
-            from .campaign import DaskExecutor, ExecutorError
-
-            try:  # before anything is written: a failure here leaves --out as it was
-                executor = DaskExecutor.start(scheduler, local_workers)
-            except ExecutorError as exc:
-                raise _fail(str(exc)) from None
+        if executor is not None:
             typer.echo(executor.describe(), err=True)
         with bar:
             try:
@@ -352,9 +357,6 @@ def _montecarlo(base, spec, resolved, meta, out, json_out, rerun_file, rerun_sam
                              report=lambda m: typer.echo(f"warning: {m}", err=True))
             except KeyboardInterrupt:
                 interrupted = True
-            finally:
-                if executor is not None:
-                    executor.close()
         try:
             summary = finalize(out, spec, meta)
         except KeyboardInterrupt:
