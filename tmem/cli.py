@@ -1,7 +1,19 @@
 """The ``tmem`` command line: thin verbs over scenario loading, simulation and outputs.
 
-Exit codes: 0 OK, 2 bad input (an invalid scenario or override; nothing is written).
-stdout carries results only; messages go to stderr.
+Exit codes (every command):
+
+* 0: done;
+* 1: ``tmem verify``: a check failed;
+* 2: bad input: an invalid scenario, override or option, or an ``--out`` that cannot be used
+  (nothing is written);
+* 3: the simulation diverged: the run (``tmem run``), or every sample or instance
+  (``tmem montecarlo``, ``tmem sweep``); its outputs are written with null results and the
+  reason (what left its bound at which step);
+* 130: interrupted (Ctrl-C); ``tmem montecarlo --resume`` completes the run.
+
+``--out``: a missing or empty directory; a command's previous outputs are replaced only with
+``--overwrite``; other files are never touched (tmem.outdir). stdout carries results only;
+messages go to stderr.
 """
 
 from __future__ import annotations
@@ -27,7 +39,17 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_show_locals=False,
+    rich_markup_mode=None,
 )
+
+EXIT_BAD_INPUT = 2
+EXIT_DIVERGED = 3
+EXIT_INTERRUPTED = 130
+
+
+def _fail(message: str) -> typer.Exit:
+    typer.echo(f"error: {message}", err=True)
+    return typer.Exit(code=EXIT_BAD_INPUT)
 
 
 @app.callback()
@@ -75,6 +97,49 @@ RerunEvery = Annotated[Optional[int], typer.Option(
     help="One 3-D frame per N recorded steps (default: at most 1000 frames; plots keep all).")]
 Spawn = Annotated[bool, typer.Option(
     "--spawn", help="Open the Rerun viewer on the recording too (needs a display).")]
+Overwrite = Annotated[bool, typer.Option(
+    "--overwrite", help="Replace this command's previous outputs in --out (other files in "
+    "it are never touched; without it a non-empty --out is refused).")]
+DryRun = Annotated[bool, typer.Option(
+    "--dry-run", help="Validate the scenario and --out, print the steps and memory the run "
+    "needs, and stop (writes nothing).")]
+
+
+def _check_out(out: Path, kind: str, overwrite: bool, resume: bool = False) -> None:
+    from .outdir import OutDirError, check_out_dir
+
+    try:
+        check_out_dir(out, kind, overwrite=overwrite, resume=resume)
+    except OutDirError as exc:
+        raise _fail(str(exc)) from None
+
+
+@contextlib.contextmanager
+def _locked(out: Path, kind: str | None = None):
+    """Hold --out's lock while the block writes; ``kind``: remove its previous outputs
+    first (--overwrite)."""
+    from .outdir import OutDirError, OutDirLock, remove_outputs
+
+    try:
+        lock = OutDirLock(out).__enter__()
+    except OutDirError as exc:
+        raise _fail(str(exc)) from None
+    try:
+        for tmp in lock.stale:
+            typer.echo(f"note: removed {tmp}, left by an interrupted tmem", err=True)
+        if kind is not None:
+            remove_outputs(out, kind)
+        yield lock
+    finally:
+        lock.__exit__(None, None, None)
+
+
+def _print_needs(model) -> None:
+    from .budget import estimate, format_bytes
+
+    needs = estimate(model)
+    typer.echo(f"valid: {needs.steps} time steps, {needs.rows} recorded rows, "
+               f"about {format_bytes(needs.memory_bytes)} of memory")
 
 
 def _check_rerun(path: Path | None) -> None:
@@ -117,15 +182,31 @@ def run(
     rerun_file: RerunFile = None,
     rerun_every: RerunEvery = None,
     spawn: Spawn = False,
+    overwrite: Overwrite = False,
+    dry_run: DryRun = False,
 ) -> None:
-    """Run one deterministic case; write timeseries.parquet and summary.json into --out."""
+    """Run one deterministic case; write timeseries.parquet and summary.json into --out.
+
+    Exits 3 if the solution diverged (summary.json then has null results and the reason)."""
     try:
         model, resolved = load_scenario(scenario, set_ or ())
     except ScenarioError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(code=2) from None
+        raise _fail(str(exc)) from None
     _check_rerun(rerun_file)
+    _check_out(out, "run", overwrite)
+    if dry_run:
+        _print_needs(model)
+        return
+    with _locked(out, "run" if overwrite else None):
+        summary = _run_and_write(model, resolved, out, json_out, rerun_file, rerun_every, spawn)
+    if summary["diverged"]:
+        typer.echo(f"error: the solution diverged: {summary['diverged_reason']}; no results "
+                   "(a smaller numerics.dt_s may help)", err=True)
+        raise typer.Exit(code=EXIT_DIVERGED)
 
+
+def _run_and_write(model, resolved, out, json_out, rerun_file, rerun_every, spawn) -> dict:
+    """Simulate, write the run's files (and the recording), print the summary."""
     from .outputs import write_run
     from .simulate import run as simulate_run
 
@@ -146,7 +227,7 @@ def run(
             result = simulate_run(model, frame_every=frame_every)
             summary = write_run(result, out, resolved)
             record(result)
-        typer.echo(json.dumps(summary))
+        typer.echo(json.dumps(summary, allow_nan=False))
     else:
         result = simulate_run(model, frame_every=frame_every)
         summary = write_run(result, out, resolved)
@@ -154,8 +235,7 @@ def run(
         _print_summary(model.name, resolved, summary, out)
     if rerun_file is not None:
         _recorded(rerun_file, spawn)
-    if summary["diverged"]:
-        typer.echo("warning: the solution diverged; its statistics are meaningless", err=True)
+    return summary
 
 
 def _print_summary(name: str, resolved: dict, summary: dict, out: Path) -> None:
@@ -165,7 +245,8 @@ def _print_summary(name: str, resolved: dict, summary: dict, out: Path) -> None:
     typer.echo(f"static wheel load  {_fmt_force(static)}")
     typer.echo(f"max contact force  {_fmt_force(summary['max_contact_force_N'])}")
     typer.echo(f"DAF                {_fmt(summary['daf'])} (per wheel: {per_wheel})")
-    typer.echo(f"contact lost       {'yes' if summary['contact_lost'] else 'no'}")
+    lost = summary["contact_lost"]
+    typer.echo(f"contact lost       {'n/a' if lost is None else 'yes' if lost else 'no'}")
     typer.echo(f"written            {out / 'timeseries.parquet'}, {out / 'summary.json'}")
 
 
@@ -187,7 +268,8 @@ def montecarlo(
     out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")] = Path(
         "tmem_montecarlo"),
     resume: Annotated[bool, typer.Option(
-        "--resume", help="Complete an interrupted run in --out (finished batches are kept).")] = False,
+        "--resume", help="Complete an interrupted run in --out (finished batches are kept): "
+        "the scenario, --samples, --seed and --batch come from its run.json.")] = False,
     set_: Annotated[Optional[list[str]], typer.Option(
         "--set", help="Override a scenario key, dotted.key=value (value read as TOML).")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print the summary as JSON only.")] = False,
@@ -203,6 +285,8 @@ def montecarlo(
     local_workers: Annotated[Optional[int], typer.Option(
         "--local-workers", min=1, help="Run the batches on a local Dask cluster of N worker "
         "processes (one thread each; TMEM_THREADS = cores / N unless set); needs tmem[dask].")] = None,
+    overwrite: Overwrite = False,
+    dry_run: DryRun = False,
 ) -> None:
     """DAF statistics over random void patterns and speeds (the main job).
 
@@ -211,24 +295,50 @@ def montecarlo(
     With --rerun, the most severe samples are re-run with recording on and written, with
     the DAF distribution of all samples, to a Rerun recording. With --scheduler or
     --local-workers the batches run as Dask tasks, with the same samples and resume.
+    Exits 3 if every sample diverged, 130 if interrupted.
     """
-    from .campaign import CampaignError, finalize, prepare, run as run_campaign
+    from .campaign import CampaignError, prepare
 
     if scheduler is not None and local_workers is not None:
-        typer.echo("error: --scheduler and --local-workers exclude each other", err=True)
-        raise typer.Exit(code=2)
+        raise _fail("--scheduler and --local-workers exclude each other")
+    if resume and overwrite:
+        raise _fail("--resume and --overwrite exclude each other")
 
-    path = scenario or _bundled("montecarlo_default.toml")
+    path = scenario or (None if resume else _bundled("montecarlo_default.toml"))
     overrides = list(set_ or ())
     for flag, value in (("samples", samples), ("seed", seed), ("batch_size", batch)):
         if value is not None:
             overrides.append(f"montecarlo.{flag}={value}")
     try:
-        base, spec, resolved, meta = prepare(path, overrides, out, resume)
+        base, spec, resolved, meta = prepare(path, overrides, out, resume, overwrite)
     except (ScenarioError, CampaignError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(code=2) from None
+        raise _fail(str(exc)) from None
     _check_rerun(rerun_file)
+    if dry_run:
+        typer.echo(f"valid: {spec.samples} samples in {-(-spec.samples // spec.batch_size)} "
+                   f"batches of {spec.batch_size}")
+        return
+    executor = None
+    if scheduler is not None or local_workers is not None:
+        from .campaign import DaskExecutor, ExecutorError
+
+        try:  # before anything is written: a failure here leaves --out as it was
+            executor = DaskExecutor.start(scheduler, local_workers)
+        except ExecutorError as exc:
+            raise _fail(str(exc)) from None
+    try:
+        with _locked(out):
+            _montecarlo(base, spec, resolved, meta, out, json_out, rerun_file, rerun_samples,
+                        rerun_every, spawn, executor, overwrite)
+    finally:
+        if executor is not None:
+            executor.close()
+
+
+def _montecarlo(base, spec, resolved, meta, out, json_out, rerun_file, rerun_samples,
+                rerun_every, spawn, executor, overwrite) -> None:
+    """The body of ``tmem montecarlo`` once everything is validated and --out is locked."""
+    from .campaign import finalize, run as run_campaign
 
     interrupted = False
     recorded = None
@@ -238,26 +348,21 @@ def montecarlo(
             bar = contextlib.nullcontext()
         else:
             bar, progress = _progress_bar(spec.samples)
-        executor = None
-        if scheduler is not None or local_workers is not None:
-            from .campaign import DaskExecutor, ExecutorError
-
-            try:  # before anything is written: a failure here leaves --out as it was
-                executor = DaskExecutor.start(scheduler, local_workers)
-            except ExecutorError as exc:
-                typer.echo(f"error: {exc}", err=True)
-                raise typer.Exit(code=2) from None
+        if executor is not None:
             typer.echo(executor.describe(), err=True)
         with bar:
             try:
                 run_campaign(base, spec, resolved, meta, out, progress=progress,
-                             executor=executor)
+                             executor=executor, overwrite=overwrite,
+                             report=lambda m: typer.echo(f"warning: {m}", err=True))
             except KeyboardInterrupt:
                 interrupted = True
-            finally:
-                if executor is not None:
-                    executor.close()
-        summary = finalize(out, spec, meta)
+        try:
+            summary = finalize(out, spec, meta)
+        except KeyboardInterrupt:
+            typer.echo(f"interrupted while merging the batches: the finished batches are kept; "
+                       f"complete the run with --resume --out {out}", err=True)
+            raise typer.Exit(code=EXIT_INTERRUPTED) from None
         if rerun_file is not None and not interrupted and summary.get("n"):
             from .recording import record_worst_samples
 
@@ -265,7 +370,9 @@ def montecarlo(
             _, recorded = record_worst_samples(out, base, spec, rerun_file, rerun_samples,
                                                every=rerun_every, spawn=spawn)
     if json_out:
-        typer.echo(json.dumps(summary, default=str))
+        from .outputs import json_ready
+
+        typer.echo(json.dumps(json_ready(summary), allow_nan=False))
     else:
         from .stats import format_summary
 
@@ -281,7 +388,11 @@ def montecarlo(
     if interrupted:
         typer.echo(f"interrupted: {summary['samples_done']} of {spec.samples} samples done; "
                    f"complete the run with --resume --out {out}", err=True)
-        raise typer.Exit(code=130)
+        raise typer.Exit(code=EXIT_INTERRUPTED)
+    if summary.get("n") is None and summary["complete"] and summary.get("diverged"):
+        typer.echo(f"error: every one of the {spec.samples} samples diverged: no statistics "
+                   "(a smaller numerics.dt_s may help)", err=True)
+        raise typer.Exit(code=EXIT_DIVERGED)
 
 
 def _progress_bar(total: int):
@@ -327,13 +438,15 @@ def sweep(
     rerun_file: RerunFile = None,
     rerun_every: RerunEvery = None,
     spawn: Spawn = False,
+    overwrite: Overwrite = False,
 ) -> None:
     """Pattern x speed grid of the paper's section 4.2 cases, run as one batched ensemble.
 
     Writes sweep.csv (one row per case and speed), fig6_contact_force.png (cases 1-6 at one
     speed) and fig7_daf.png (DAF per case for every speed) into --out; prints the DAF table.
     With --rerun, the figure's cases are re-run with every step recorded and written, with
-    the DAF of every case against the speed, to a Rerun recording.
+    the DAF of every case against the speed, to a Rerun recording. Exits 3 if every
+    instance diverged.
     """
     from .sweep import GridError, build_grid, parse_cases, parse_speeds, run_sweep, write_outputs
 
@@ -342,8 +455,18 @@ def sweep(
         grid_cases, speeds = parse_cases(cases), parse_speeds(speeds_kmh)
         points = build_grid(scenario, grid_cases, speeds, set_ or (), figure_speed_kmh)
     except (GridError, ScenarioError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(code=2) from None
+        raise _fail(str(exc)) from None
+    _check_out(out, "sweep", overwrite)
+    with _locked(out, "sweep" if overwrite else None):
+        rows = _sweep(out, grid_cases, speeds, points, rerun_file, rerun_every, spawn)
+    if rows and all(r.diverged for r in rows):
+        typer.echo("error: every instance diverged: no results", err=True)
+        raise typer.Exit(code=EXIT_DIVERGED)
+
+
+def _sweep(out, grid_cases, speeds, points, rerun_file, rerun_every, spawn):
+    """The body of ``tmem sweep`` once everything is validated and --out is locked."""
+    from .sweep import run_sweep, write_outputs
 
     typer.echo(f"sweep: {len(grid_cases)} cases x {len(speeds)} speeds = {len(points)} "
                "instances in one batch", err=True)
@@ -365,6 +488,7 @@ def sweep(
         typer.echo("recorded           "
                    + ", ".join(f"case {p.case} at {p.speed_kmh:g} km/h" for p in chosen), err=True)
         _recorded(rerun_file, spawn)
+    return rows
 
 
 def _steps_progress_bar():
