@@ -33,8 +33,8 @@ SCENARIO = REPO_ROOT / "scenarios" / "paper_4_2_case1.toml"
 # Coarse and short. The void sleepers must lie in [start, start + passage - wheelbase] =
 # [-3, 2.5] m (sleepers -5..4) and ahead of the segment at the start
 # (start - run_in + length_ahead = -7 m): see tmem.scenario's cross-checks.
-NUMERICS = dict(dt_s=5e-5, element_length_m=0.5, length_ahead_m=4.0, length_behind_m=4.0,
-                run_in_m=8.0, start_m=-3.0, passage_m=26.0)
+NUMERICS = dict(dt_s=5e-5, element_length_m=0.5, length_ahead_m=2.0, length_behind_m=2.0,
+                absorbing_length_m=2.0, run_in_m=8.0, start_m=-3.0, passage_m=26.0)
 VOID_SLEEPERS = np.arange(-5, 5)
 N_MIXED = 64
 # Instances compared one by one against a run on their own (each such run compiles its own

@@ -18,9 +18,10 @@ from tmem.simulate import run_batch
 CASE1 = Path(__file__).resolve().parent.parent / "scenarios" / "paper_4_2_case1.toml"
 
 # A shortened case 1 (all four wheels cross the hanging sleeper at x = 0 while recording):
-# segment front at t = 0 is -3 - 8 + 10 = -1 m < 0; the last wheel reaches -3 + 24 - 20.5.
+# segment front at t = 0 is -3 - 8 + 4 = -7 m < 0 (then the 6 m absorbing layer); the last
+# wheel reaches -3 + 24 - 20.5.
 SHORT = ["numerics.run_in_m=8", "numerics.start_m=-3", "numerics.passage_m=24",
-         "numerics.length_ahead_m=10", "numerics.length_behind_m=10",
+         "numerics.length_ahead_m=4", "numerics.length_behind_m=4",
          "numerics.element_length_m=0.5", "numerics.dt_s=4e-5"]
 
 
