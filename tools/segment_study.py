@@ -29,8 +29,9 @@ from tmem.simulate import run_batch  # noqa: E402
 CASES = {
     "case 1": ["voids=[{sleeper=0}]"],
     "case 4": ["voids=[{sleeper=0},{sleeper=4}]"],
+    # tensionless ballast needs the track's weight (a weightless lifted track floats away)
     "case 1, gap 1 mm, tensionless": ["voids=[{sleeper=0,gap_m=1e-3}]",
-                                      "track.tensionless_ballast=true"],
+                                      "track.tensionless_ballast=true", "track.self_weight=true"],
     "case 4, 3 voids, 50 % loss": ["voids=[{sleeper=0},{sleeper=1,loss=0.5},{sleeper=4}]"],
 }
 REFERENCE = (15.0, 6.0)
