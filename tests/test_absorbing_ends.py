@@ -107,7 +107,8 @@ def test_sheng_2khz_amplitude_does_not_depend_on_the_segment_length(name):
     """Lightly damped and undamped track: the steady 2 kHz amplitude over the bay changes by
     less than 1 % between half-lengths 4.5, 9 and 18 m (measured 0.07 % light, 0.10 %
     undamped; without the layers it was 17.5 / 11.9 / 19.5 kN light), and pointwise the 2 kHz
-    part differs by less than 1 % of the amplitude (measured 0.4 % light, 1.4 % undamped)."""
+    part differs by less than 1 % of the amplitude (the raw force, after 36 m of run-in: 0.4 %
+    light, 1.4 % undamped)."""
     runs = sheng_runs()
     x = runs[(name, 18.0)][0]
     n = int(round(WAVELENGTH / (x[1] - x[0])))
@@ -240,7 +241,7 @@ def test_wave_packet_leaves_without_coming_back():
     comes back is the difference to the same pulse on a rail so long (60 m) that nothing can
     return within the 30 ms compared: its energy in the loaded zone (the moving-frame energy
     1/2 v^T M v + 1/2 u^T (K - V^2 Kc + k_f W) u, conserved without damping) stays below 1 % of
-    the pulse's energy at every step (measured 0.2 %), while without the layers the clamped
+    the pulse's energy at every step (measured 0.37 %; 87 % with clamped ends), while without the layers the clamped
     ends send back most of it."""
     rail = _winkler(100.0, 0.0, 8.0).track.rail
     speed, dt, n = 88.9, 2e-5, 1500
