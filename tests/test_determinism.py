@@ -96,8 +96,9 @@ def mixed_scenarios():
                 v["gap_m"] = float(rng.uniform(0.0, 1e-3))
             voids.append(v)
         speed = 250.0 if k % 7 == 0 else float(rng.uniform(250.0, 350.0))
-        out.append(_scenario(speed, voids, bool(rng.integers(0, 2)),
-                             self_weight=bool(rng.integers(0, 2)),
+        tensionless, weight = bool(rng.integers(0, 2)), bool(rng.integers(0, 2))
+        # tensionless ballast needs the track's weight (tmem.scenario rejects it without)
+        out.append(_scenario(speed, voids, tensionless, self_weight=weight or tensionless,
                              mass_reading="as_is" if rng.random() < 0.8 else "half"))
     return out
 

@@ -220,6 +220,26 @@ def test_wrong_type(override: str, key: str, expected: str):
     assert expected in err.message
 
 
+def test_tensionless_ballast_needs_self_weight(tmp_path: Path):
+    """Tensionless ballast on a weightless track is ill-posed: a lifted sleeper has nothing
+    to bring it back (measured: it drifts 21 cm above the track). Both the scenario and a
+    Monte Carlo spec that draws tensionless samples on a weightless base are refused with
+    the key; with the track's weight both load."""
+    err = _error(overrides=["track.tensionless_ballast=true", "track.self_weight=false"])
+    assert err.key == "track.tensionless_ballast" and "self_weight" in err.message
+    load_scenario(CASE1, ["track.tensionless_ballast=true", "track.self_weight=true"])
+
+    from tmem.ensemble import load_montecarlo
+
+    mc = SCENARIOS / "montecarlo_default.toml"
+    with pytest.raises(ScenarioError) as info:
+        load_montecarlo(mc, ["track.self_weight=false",
+                             "montecarlo.tensionless_ballast_probability=0.2"])
+    assert info.value.key == "montecarlo.tensionless_ballast_probability"
+    assert "self_weight" in info.value.message
+    load_montecarlo(mc, ["track.self_weight=false", "montecarlo.tensionless_ballast_probability=0"])
+
+
 def test_int_accepted_for_float():
     """An integer is accepted where a float is expected."""
     sc, resolved = load_scenario(CASE1, ["speed_kmh=300", "track.sleeper_mass_kg=130"])

@@ -287,6 +287,12 @@ def montecarlo_from_data(data: dict, source: str, overrides=(), text: str = "",
     data.pop("speed_mps", None)
     data.pop("speed_kmh", None)
     base = data
+    track = base.get("track") if isinstance(base.get("track"), dict) else {}
+    if spec.tensionless_probability > 0 and track.get("self_weight", False) is not True:
+        raise fail("montecarlo.tensionless_ballast_probability",
+                   "tensionless ballast needs the track's weight: set track.self_weight = true "
+                   "(on a weightless track a lifted sleeper has nothing to bring it back and "
+                   "drifts away)")
     # the reach of the void patterns: window start to window end + largest cluster - 1
     biggest = 1
     if spec.layout == "clusters":

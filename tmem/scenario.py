@@ -420,6 +420,13 @@ def _read_track(table: _Table) -> tuple[Track, dict]:
     if kind != "winkler":
         tensionless = table.boolean("tensionless_ballast", False)
     self_weight = table.boolean("self_weight", False)
+    if tensionless and not self_weight:
+        # ballast that cannot pull lets a lifted sleeper go; only gravity brings it back:
+        # on a weightless track lifted sleepers (and the rail on them) drift away for good
+        raise table.fail(table.key("tensionless_ballast"),
+                         "tensionless ballast needs the track's weight: set track.self_weight = "
+                         "true (on a weightless track a lifted sleeper has nothing to bring it "
+                         "back and drifts away)")
 
     if "rail" not in table.data:
         raise table.fail(table.key("rail"), "required table [track.rail] is missing")
