@@ -81,24 +81,6 @@ def _scenario(speed: float, h: float):
     return scenario_from_dict(data)[0]
 
 
-def _final_rail_state(results, n_dof: int, wheel_dof: int) -> np.ndarray:
-    """Rail DOFs at the end of the ``run_batch`` that gave ``results``, shape (batch, n_dof),
-    node-ordered [y_0, psi_0, y_1, ...]. Engine internals: the BatchEngine of that batch shape
-    still holds the final state; it is told from engines of other runs by its deflection under
-    the load, which must equal the last recorded sample (the final step) of every instance
-    that ran to the end."""
-    last = np.array([rr.rail_deflection[-1, 0] for rr in results])
-    ok = np.isfinite(last) & ~np.array([rr.diverged for rr in results])
-    for shape, eng in simulate._ENGINES.items():
-        if shape[1] != n_dof or shape[0] < len(results):  # shape[0]: the batch capacity
-            continue
-        u = eng.rail_deflection() if hasattr(eng, "rail_deflection") else eng.u.to_numpy()
-        u = u[: len(results), :n_dof]
-        if np.allclose(u[ok, wheel_dof], last[ok], rtol=1e-12, atol=0.0):
-            return u
-    raise LookupError("no engine holds the final state of this run")
-
-
 @pytest.fixture(scope="module")
 def rail():
     return _scenario(100.0, H_CHECK).track.rail
@@ -117,13 +99,11 @@ def runs(v_cr):
     out = {}
     for h in HALF_LENGTH:
         scs = [_scenario(f * v_cr, h) for f in FRACTIONS]
-        res = simulate.run_batch(scs)
-        inst = build_instance(scs[0])
-        u = _final_rail_state(res, inst.mesh.n_dof, int(inst.wheel_dofs[0]))
+        res = simulate.run_batch(scs, final_state=True)
         rows = []
-        for k, (sc, rr) in enumerate(zip(scs, res)):
+        for sc, rr in zip(scs, res):
             r = build_instance(sc).mesh.node_r()
-            rows.append((sc, rr, r, u[k, 0::2].copy()))
+            rows.append((sc, rr, r, rr.final_rail_deflection[0::2].copy()))
         out[h] = rows
     return out
 

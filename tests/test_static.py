@@ -27,7 +27,8 @@ from independent_static import static_solution, timoshenko_beam_stiffness
 from tmem.instance import build_instance, pad_shape
 from tmem.scenario import scenario_from_dict
 from tmem.simulate import run_batch
-from tmem.track import element_position, slot_of
+from tmem.laws import slot_of
+from tmem.track import element_position
 from tmem.verify import TABLE3_TRACK
 
 LOAD = 1.0e5  # [N]

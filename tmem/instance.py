@@ -17,7 +17,9 @@ import scipy.sparse.linalg as spla
 
 from . import rail as rl
 from .model import GRAVITY, Scenario
-from .track import element_position, far_field, n_slots, sleepers_in_segment, slot_of
+from . import laws
+from .laws import slot_of
+from .track import element_position, far_field, n_slots, sleepers_in_segment
 from .vehicle import VehicleSystem, vehicle_system
 
 
@@ -58,10 +60,11 @@ class Instance:
         return self.s_init + self.speed * (np.asarray(step) * self.dt)
 
     def roughness(self, x: np.ndarray) -> np.ndarray:
+        """Rail profile z [m] at track positions x [m] (tmem.laws)."""
         irr = self.scenario.irregularity
         if irr.kind == "none":
             return np.zeros_like(np.asarray(x, dtype=float))
-        return irr.amplitude * np.sin(2.0 * np.pi * np.asarray(x) / irr.wavelength)
+        return laws.sine_irregularity(x, irr.amplitude, irr.wavelength)
 
     def support_params(self, i: int) -> tuple[float, float, bool]:
         """(phi, gap, tensionless) of the support under sleeper i."""
@@ -71,12 +74,11 @@ class Instance:
         return 1.0, 0.0, self.track.tensionless_ballast
 
     def contact_compression(self, force: np.ndarray) -> np.ndarray:
+        """Contact compression [m] that carries ``force`` [N] (zero for a prescribed load)."""
         c = self.scenario.contact
         if self.vehicle.prescribed:
             return np.zeros_like(force)
-        if c.kind == "hertz":
-            return c.G * np.power(force, 2.0 / 3.0)
-        return force / c.k_H
+        return laws.contact_compression(force, c.kind, c.G, c.k_H)
 
 
 def pad_shape(inst: Instance, r: float) -> tuple[int, np.ndarray, np.ndarray, float, float]:
@@ -87,12 +89,14 @@ def pad_shape(inst: Instance, r: float) -> tuple[int, np.ndarray, np.ndarray, fl
     ny, dny = rl.deflection_shape(xi, inst.mesh.h, inst.bands.phi)
     g, dg = rl.in_element_compliance_and_slope(xi, inst.mesh.h, inst.track.rail.EI,
                                                inst.track.rail.kappa_GA)
-    return 2 * e, ny, dny, 1.0 / (1.0 + inst.track.k1 * float(g)), float(dg)
+    return 2 * e, ny, dny, float(laws.pad_softening(inst.track.k1, 0.0, 0.0, g, dg)), float(dg)
 
 
-def build_instance(sc: Scenario) -> Instance:
+def build_instance(sc: Scenario, vehicle: VehicleSystem | None = None) -> Instance:
+    """Discretise ``sc``; ``vehicle`` replaces the scenario's vehicle model (e.g. several
+    cars: ``tmem.vehicle.coupled``)."""
     num = sc.numerics
-    veh = vehicle_system(sc.vehicle)
+    veh = vehicle_system(sc.vehicle) if vehicle is None else vehicle
     mesh = rl.mesh_for(num, veh.wheel_offsets)
     bands = _rail_bands(sc.track.rail, mesh)
     speed = sc.speed
@@ -157,7 +161,10 @@ def _static_start(inst: Instance) -> _StaticState:
     if not tr.has_sleepers:
         lo, hi = 0, -1
     near = tuple(v for v in sc.voids if lo <= v.sleeper <= hi)
-    key = (tr, sc.vehicle, sc.contact, sc.irregularity, mesh, inst.s_init, near)
+    veh = inst.vehicle
+    vehicle_key = tuple(a.tobytes() for a in (veh.mass, veh.K, veh.gravity, veh.static_loads,
+                                              veh.wheel_offsets)) + (veh.n_upper, veh.prescribed)
+    key = (tr, vehicle_key, sc.contact, sc.irregularity, mesh, inst.s_init, near)
     if key not in _STATIC_CACHE:
         _STATIC_CACHE[key] = _solve_static(inst, lo, hi)
     return _STATIC_CACHE[key]
@@ -219,11 +226,10 @@ def _solve_static(inst: Instance, lo: int, hi: int) -> _StaticState:
         sol = spla.spsolve(sp.csc_matrix(A), rhs)
         ys = sol[n : n + ns]
         yb = sol[n + ns :] if nb else np.zeros(ns)
-        new_active = active.copy()
-        for k in range(ns):
-            phi, gap, tl = inst.support_params(lo + k)
-            if tl:
-                new_active[k] = (ys[k] - yb[k]) > gap
+        phi, gap, tl = (np.array(t) for t in zip(*(inst.support_params(i) for i in range(lo, hi + 1)))) \
+            if ns else (np.zeros(0),) * 3
+        # engaged supports in statics (no rate): the law with dd = 0
+        _, new_active = laws.support_force(ys - yb, 0.0, tr.k2, 0.0, phi, gap, tl.astype(bool))
         if np.array_equal(new_active, active):
             break
         active = new_active

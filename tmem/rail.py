@@ -347,6 +347,10 @@ def make_mesh(h: float, wheel_offsets: np.ndarray, length_ahead: float, length_b
     n_elem = n_behind + n_span + n_ahead
     r_rear = -(n_behind + n_span) * h
     nodes = tuple(int(round((-off - r_rear) / h)) for off in wheel_offsets)
+    for off, k in zip(wheel_offsets, nodes):
+        if abs(r_rear + k * h + off) > 1e-9 * max(1.0, abs(off)):
+            raise ValueError(f"wheel offset {off:g} m is not a whole number of {h:g} m "
+                             "elements: every wheel must sit on a node")
     return RailMesh(h=h, n_elem=n_elem, r_rear=r_rear, wheel_nodes=nodes, n_layer=n_layer,
                     layer_rate=float(layer_rate) if n_layer else 0.0,
                     layer_power=float(layer_power) if n_layer else 3.0)

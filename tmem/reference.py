@@ -21,7 +21,10 @@ from . import rail as rl
 from .instance import Instance, build_instance, newmark_constants, rail_damping_stiffness
 from .model import GRAVITY, Scenario
 from .results import RunResult
-from .track import SLOT_OFFSET, sleepers_in_segment, snap_to_nodes
+from . import laws
+from .engine.layout import decode, encode, n_channels
+from .laws import slot_of
+from .track import sleepers_in_segment
 
 
 def run_reference(scenario: Scenario, gamma: float = 0.5, beta: float = 0.25,
@@ -69,9 +72,8 @@ class _Reference:
         self.wdofs = inst.wheel_dofs
         self.ballasted = tr.kind == "ballasted"
 
-    # -------------------------------------------------------------- state helpers
-    def slot(self, i):
-        return (i + SLOT_OFFSET * self.ns) % self.ns
+    def _slot(self, i) -> int:
+        return int(slot_of(i, self.ns))
 
     def run(self, max_steps):
         inst, c, tr = self.inst, self.c, self.tr
@@ -89,7 +91,7 @@ class _Reference:
         n_total = inst.n_total if max_steps is None else min(inst.n_total, max_steps)
         every = inst.scenario.numerics.record_every
         nrec = max((n_total - inst.rec_start) // every + 1, 0)
-        hist = np.full((nrec, 3 * nw + 2 * nv + nq), np.nan)
+        hist = np.full((nrec, n_channels(nw, nv, nq)), np.nan)
         fmax, fmin = np.full(nw, -np.inf), np.full(nw, np.inf)
         dmax, vmax = -np.inf, -np.inf
         diverged = False
@@ -101,7 +103,7 @@ class _Reference:
                 lo, hi = sleepers_in_segment(s1, tr.sleeper_spacing, inst.mesh.r_rear,
                                              inst.mesh.r_front)
                 for i in range(hi_prev + 1, hi + 1):
-                    s = self.slot(i)
+                    s = self._slot(i)
                     x[iS + s], v[iS + s], a[iS + s] = ys_far, 0.0, 0.0
                     x[iB + s], v[iB + s], a[iB + s] = yb_far, 0.0, 0.0
                 hi_prev = hi
@@ -136,23 +138,22 @@ class _Reference:
                 ysv, ybv = np.full(nv, np.nan), np.full(nv, np.nan)
                 for k, vd in enumerate(inst.scenario.voids):
                     if lo <= vd.sleeper <= hi:
-                        ysv[k] = x[iS + self.slot(vd.sleeper)]
+                        ysv[k] = x[iS + self._slot(vd.sleeper)]
                         if self.ballasted:
-                            ybv[k] = x[iB + self.slot(vd.sleeper)]
+                            ybv[k] = x[iB + self._slot(vd.sleeper)]
                         vmax = max(vmax, ysv[k])
                 m = step + 1 - inst.rec_start
                 if m % every == 0:
                     wdisp = defl if inst.vehicle.prescribed else x[iV + nq:]
-                    hist[m // every] = np.concatenate([F, defl, wdisp, ysv, ybv, x[iV:iV + nq]])
+                    hist[m // every] = encode(dict(
+                        contact_force=F, rail_deflection=defl, wheel_displacement=wdisp,
+                        void_sleeper_displacement=ysv, void_ballast_displacement=ybv,
+                        vehicle_upper=x[iV:iV + nq]))
         wall = time.perf_counter() - t0
         rows = inst.rec_start + np.arange(nrec) * every
         return RunResult(
             scenario=inst.scenario, t=rows * inst.dt, position=inst.position(rows),
-            contact_force=hist[:, :nw], rail_deflection=hist[:, nw:2 * nw],
-            wheel_displacement=hist[:, 2 * nw:3 * nw],
-            void_sleeper_displacement=hist[:, 3 * nw:3 * nw + nv],
-            void_ballast_displacement=hist[:, 3 * nw + nv:3 * nw + 2 * nv],
-            vehicle_upper=hist[:, 3 * nw + 2 * nv:],
+            **decode(hist, nw, nv, nq, nv),
             static_wheel_load=inst.vehicle.static_loads.copy(), max_contact_force=fmax,
             min_contact_force=fmin, max_rail_deflection=dmax,
             max_void_sleeper_displacement=vmax if nv else float("nan"), diverged=diverged,
@@ -166,16 +167,9 @@ class _Reference:
         if inst.vehicle.prescribed:
             return inst.vehicle.static_loads.copy(), kc
         c = inst.scenario.contact
-        for j in range(self.nw):
-            xw = s1 - inst.vehicle.wheel_offsets[j]
-            delta = (x[self.iV + self.nq + j] - (x[self.wdofs[j]] + inst.y_far[0])
-                     - float(inst.roughness(xw)))
-            if delta > 0:
-                if c.kind == "hertz":
-                    F[j], kc[j] = (delta / c.G) ** 1.5, 1.5 * (delta / c.G) ** 0.5 / c.G
-                else:
-                    F[j], kc[j] = c.k_H * delta, c.k_H
-        return F, kc
+        xw = s1 - inst.vehicle.wheel_offsets
+        delta = (x[self.iV + self.nq:] - (x[self.wdofs] + inst.y_far[0]) - inst.roughness(xw))
+        return laws.contact_force(delta, c.kind, c.G, c.k_H)
 
     def residual(self, x, v, a, s1, lo, hi):
         """Residual M a + f_int(x, v) - f_ext and its Newton Jacobian d/dx (vectorised over
@@ -191,21 +185,19 @@ class _Reference:
         active = np.zeros(ns, dtype=bool)
         idx = np.arange(lo, hi + 1)
         if idx.size:
-            sl = (idx + SLOT_OFFSET * ns) % ns
+            sl = slot_of(idx, ns)
             active[sl] = True
             js, jb = iS + sl, iB + sl
-            z = snap_to_nodes((idx * tr.sleeper_spacing - s1 - inst.mesh.r_rear) / inst.mesh.h)
-            e = np.clip(np.floor(z).astype(int), 0, inst.mesh.n_elem - 1)
-            ny, dny, _, _ = rl.shape_functions(z - e, inst.mesh.h, inst.bands.phi)
-            g, dg = rl.in_element_compliance_and_slope(z - e, inst.mesh.h, tr.rail.EI,
+            e, xi = laws.element_of((idx * tr.sleeper_spacing - s1 - inst.mesh.r_rear)
+                                    / inst.mesh.h, inst.mesh.n_elem)
+            ny, dny, _, _ = rl.shape_functions(xi, inst.mesh.h, inst.bands.phi)
+            g, dg = rl.in_element_compliance_and_slope(xi, inst.mesh.h, tr.rail.EI,
                                                        tr.rail.kappa_GA)
-            soft = 1.0 / (1.0 + tr.k1 * g - tr.c1 * V * dg)
+            soft = laws.pad_softening(tr.k1, tr.c1, V, g, dg)
             d = 2 * e[:, None] + np.arange(4)
-            # pad (Eq. 1a/1c): P = k1 (w - y_s) + c1 (dw/dt - v_s) at the rail point
-            # w = N u - g P, in series with the rail's in-element compliance g; the pad stays
-            # at fixed x, so dw/dt = N du/dt - V dN/dr u + V dg/dr P (tmem.rail)
-            P = soft * (tr.k1 * ((ny * x[d]).sum(1) + yr_far - x[js]) + tr.c1 * (
-                (ny * v[d]).sum(1) - V * (dny * x[d]).sum(1) - v[js]))
+            # pad (Eq. 1a/1c, tmem.laws.pad_force) at the rail point w = N u - g P
+            P = laws.pad_force((ny * x[d]).sum(1) + yr_far, (ny * v[d]).sum(1),
+                               (dny * x[d]).sum(1), x[js], v[js], tr.k1, tr.c1, V, g, dg)
             np.add.at(res, d, ny * P[:, None])
             res[js] -= P
             dP_du = soft[:, None] * (tr.k1 * ny + tr.c1 * (a1 * ny - V * dny))
@@ -217,13 +209,9 @@ class _Reference:
             vals += [ny[:, :, None] * dP_du[:, None, :], ny * dP_ds[:, None], -dP_du, -dP_ds]
             # support under each sleeper
             phi, gap, tl = (np.array(t) for t in zip(*(inst.support_params(i) for i in idx)))
-            dd, ddd = x[js] - x[jb], v[js] - v[jb]
-            f = phi * (tr.k2 * dd + tr.c2 * ddd)
-            kt = phi * (tr.k2 + a1 * tr.c2)
-            f_try = phi * (tr.k2 * (dd - gap) + tr.c2 * ddd)
-            on = (dd > gap) & (f_try > 0)
-            f = np.where(tl, np.where(on, f_try, 0.0), f)
-            kt = np.where(tl & ~on, 0.0, kt)
+            f, engaged = laws.support_force(x[js] - x[jb], v[js] - v[jb], tr.k2, tr.c2, phi,
+                                            gap, tl)
+            kt = np.where(engaged, phi * (tr.k2 + a1 * tr.c2), 0.0)
             # absorbing layers: sleeper and ballast mass damped at the rail's rate alpha
             alpha = inst.mesh.damping_rate(idx * tr.sleeper_spacing - s1)
             res[js] += f - sw * tr.m_s + tr.m_s * (a[js] + alpha * v[js])
@@ -232,8 +220,8 @@ class _Reference:
             vals += [kt + (a0 + a1 * alpha) * tr.m_s, -kt]
             if self.ballasted:
                 left, right = idx > lo, idx < hi
-                jl = iB + (idx - 1 + SLOT_OFFSET * ns) % ns
-                jr = iB + (idx + 1 + SLOT_OFFSET * ns) % ns
+                jl = iB + slot_of(idx - 1, ns)
+                jr = iB + slot_of(idx + 1, ns)
                 ybl, vbl = np.where(left, x[jl], yb_far), np.where(left, v[jl], 0.0)
                 ybr, vbr = np.where(right, x[jr], yb_far), np.where(right, v[jr], 0.0)
                 yb, vb = x[jb], v[jb]

@@ -61,6 +61,10 @@ class RunResult:
     max_void_sleeper_displacement : float [m] (NaN without voids)
     diverged : bool, the solution blew up (NaN or runaway); statistics are then meaningless
     diverged_reason : str or None, what left its bound at which step (tmem.stability)
+    final_rail_deflection : ndarray, shape (n_dof,) [m] or None, the rail DOFs (node-ordered
+        [y, psi], relative to the far field) after the last step, with ``final_state=True``
+
+    The series' names, units and column order are ``tmem.engine.layout.CHANNELS``.
     """
 
     scenario: Scenario
@@ -83,6 +87,7 @@ class RunResult:
     vehicle_upper: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     frames: Frames | None = None
     diverged_reason: str | None = None
+    final_rail_deflection: np.ndarray | None = None
 
     @property
     def daf(self) -> np.ndarray:

@@ -58,9 +58,11 @@ def divergence_bounds(inst) -> tuple[float, float, np.ndarray]:
     nd = len(x0)
     xlim = DISPLACEMENT_MULTIPLE * np.maximum(x0, d_track) + slack
     if sc.vehicle.kind == "ten_dof":  # upper DOFs: car (bounce, pitch), bogies (bounce, pitch)
-        pitch = [1, 3, 5]
-        xlim[pitch] = DISPLACEMENT_MULTIPLE * max(float(np.max(x0[[0, 2, 4]])), d_track) \
-            / sc.vehicle.l2
+        for car in range(inst.vehicle.n_upper // 6):  # one car, or several coupled
+            pitch = [6 * car + 1, 6 * car + 3, 6 * car + 5]
+            bounce = [6 * car, 6 * car + 2, 6 * car + 4]
+            xlim[pitch] = DISPLACEMENT_MULTIPLE * max(float(np.max(x0[bounce])), d_track) \
+                / sc.vehicle.l2
     if inst.vehicle.prescribed:
         xlim = np.full(nd, np.inf)
     return force, track, xlim

@@ -116,3 +116,38 @@ def vehicle_system(v: Vehicle) -> VehicleSystem:
             np.zeros(1), np.array([v.static_load]), prescribed=True,
         )
     raise ValueError(f"unknown vehicle kind {v.kind!r}")
+
+
+def coupled(cars: "list[VehicleSystem]", front_wheel_gaps: "list[float]") -> VehicleSystem:
+    """Several vehicles running one behind the other, coupled only through the track.
+
+    ``front_wheel_gaps[k]`` [m] is the distance from the front wheel of car k to the front
+    wheel of car k + 1. DOFs: every car's upper DOFs (car order), then every car's wheels,
+    front to rear; wheel offsets behind the first car's front wheel.
+    """
+    if len(front_wheel_gaps) != len(cars) - 1:
+        raise ValueError("one gap between each pair of consecutive cars")
+    if any(c.prescribed for c in cars):
+        raise ValueError("prescribed loads have no DOFs to couple")
+    order_q = []  # (car, local DOF) of the combined DOF vector
+    order_w = []
+    for k, c in enumerate(cars):
+        order_q += [(k, i) for i in range(c.n_upper)]
+        order_w += [(k, i) for i in range(c.n_upper, c.n_dof)]
+    order = order_q + order_w
+    nd = len(order)
+    K, C = np.zeros((nd, nd)), np.zeros((nd, nd))
+    pos = {dof: p for p, dof in enumerate(order)}
+    for k, c in enumerate(cars):
+        idx = [pos[(k, i)] for i in range(c.n_dof)]
+        K[np.ix_(idx, idx)] = c.K
+        C[np.ix_(idx, idx)] = c.C
+    starts = np.concatenate([[0.0], np.cumsum(front_wheel_gaps)])
+    return VehicleSystem(
+        mass=np.array([cars[k].mass[i] for k, i in order]), K=K, C=C,
+        gravity=np.array([cars[k].gravity[i] for k, i in order]),
+        n_upper=len(order_q),
+        wheel_offsets=np.concatenate([c.wheel_offsets + s for c, s in zip(cars, starts)]),
+        static_loads=np.concatenate([c.static_loads for c in cars]),
+    )
+

@@ -116,7 +116,7 @@ def winkler_checks() -> list[Check]:
 def static_checks() -> list[Check]:
     from .exact_static import static_solution
     from .instance import build_instance
-    from .track import slot_of
+    from .laws import slot_of
 
     load = 1.0e5
 

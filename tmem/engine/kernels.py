@@ -44,27 +44,14 @@ os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
 import numpy as np  # noqa: E402
 import taichi as ti  # noqa: E402
 
+from ..laws import CONTACT_NEWTON_TOL, NODE_SNAP, SLOT_OFFSET  # noqa: E402
+from .layout import (  # noqa: E402
+    CONTACT_LINEAR, CONTACT_PRESCRIBED, DIV_BALLAST, DIV_FORCE, DIV_RAIL, DIV_SLEEPER,
+    DIV_VEHICLE, HB, IIDX, IPARAMS, LANES, LIDX, LIMITS, MAX_WHEELS, NB, PARAMS, PIDX,
+    channel_slices, n_channels, n_groups,
+)
+
 _initialised: dict = {}
-
-LANES = 4  # f64 lanes per group (AVX2: 4 x f64)
-HB = 3  # half bandwidth of the rail matrices
-NB = 2 * HB + 1
-CONTACT_PRESCRIBED, CONTACT_HERTZ, CONTACT_LINEAR = 0, 1, 2
-SLOT_OFFSET = 1 << 20
-NODE_SNAP = 1e-7  # = tmem.track.NODE_SNAP
-
-PARAMS = ("dt V h phi r_rear r_front Ls k1 c1 k2 c2 k3 c3 kbs cbs ms_inv mb_inv gs gb sw cf "
-          "yr_far ys_far yb_far a0 a1 a2 a3 a4 a5 a6 a7 G kH amp lam s_init EI kGA inv_h cphi "
-          "lay_len lay_rate lay_pow").split()
-IPARAMS = ("contact nvoid n_elem sleepers tensionless rec_start rec_every hi_prev n_total "
-           "diverged frame_every").split()
-PIDX = {k: i for i, k in enumerate(PARAMS)}
-# Divergence: the ``diverged`` slot of ``ipar`` holds 0 or the code of the first quantity
-# that left its bound (tmem.stability.QUANTITIES); ``lim`` holds the bounds per instance.
-DIV_FORCE, DIV_RAIL, DIV_SLEEPER, DIV_BALLAST, DIV_VEHICLE = 1, 2, 3, 4, 5
-LIMITS = ("force", "track")  # [N] contact force, [m] |rail, sleeper, ballast displacement|
-LIDX = {k: i for i, k in enumerate(LIMITS)}
-IIDX = {k: i for i, k in enumerate(IPARAMS)}
 
 
 def init(threads: int | None = None, debug: bool | None = None) -> None:
@@ -92,8 +79,91 @@ def init(threads: int | None = None, debug: bool | None = None) -> None:
     _initialised.update(threads=threads, debug=debug)
 
 
-def n_groups(B: int) -> int:
-    return (B + LANES - 1) // LANES
+
+# ---------------------------------------------------------------------- laws (tmem.laws twins)
+@ti.func
+def support_force(d, dd, k2, c2, phi, gap, tl):
+    """Support force under a sleeper: tmem.laws.support_force."""
+    f = phi * (k2 * d + c2 * dd)
+    if tl != 0:
+        f = 0.0
+        if d > gap:
+            f = ti.max(0.0, phi * (k2 * (d - gap) + c2 * dd))
+    return f
+
+
+@ti.func
+def pad_force(yr, vr, sr, ys, vs, k1, c1, V, g, dg):
+    """Pad force in series with the in-element compliance: tmem.laws.pad_force."""
+    return (k1 * (yr - ys) + c1 * (vr - V * sr - vs)) / (1.0 + k1 * g - c1 * V * dg)
+
+
+@ti.func
+def contact_solve(c, s, G, kH, kind, F0):
+    """Solve F = H(c - s F) for one wheel, H tensionless Hertz or linear:
+    tmem.laws.contact_solve."""
+    F = 0.0
+    if c > 0.0:
+        if kind == CONTACT_LINEAR:
+            F = kH * c / (1.0 + kH * s)
+        else:
+            F = ti.min(ti.max(F0, 0.0), c / s)
+            for _ in range(50):
+                q = ti.sqrt(ti.max(c - s * F, 0.0) / G)
+                g = F - q * q * q
+                Fn = ti.max(F - g / (1.0 + 1.5 * s * q / G), 0.0)
+                done = ti.abs(Fn - F) <= CONTACT_NEWTON_TOL * (1.0 + F)
+                F = Fn
+                if done:
+                    break
+    return F
+
+
+@ti.func
+def sine_irregularity(x, amp, lam):
+    """tmem.laws.sine_irregularity."""
+    return amp * ti.sin(6.283185307179586 * x / lam)
+
+
+@ti.func
+def slot_of(i, slots):
+    """tmem.laws.slot_of."""
+    return (i + SLOT_OFFSET * slots) % slots
+
+
+@ti.func
+def snap_to_node(z):
+    """tmem.laws.snap_to_nodes: on a node up to round-off is on it (the element ahead)."""
+    if ti.abs(z - ti.round(z)) < NODE_SNAP:
+        z = ti.round(z)
+    return z
+
+
+@ti.kernel
+def _probe_laws(x: ti.types.ndarray(), out: ti.types.ndarray()):
+    """Evaluate the law twins row by row (tests/test_laws.py): x[i] = (d, dd, k2, c2, phi,
+    gap, tl, yr, vr, sr, ys, vs, k1, c1, V, g, dg, c, s, G, kH, kind, F0, amp, lam, i, slots,
+    z); out[i] = (support, pad, contact, irregularity, slot, snapped z)."""
+    for i in range(x.shape[0]):
+        out[i, 0] = support_force(x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4], x[i, 5],
+                                  ti.cast(x[i, 6], ti.i32))
+        out[i, 1] = pad_force(x[i, 7], x[i, 8], x[i, 9], x[i, 10], x[i, 11], x[i, 12],
+                              x[i, 13], x[i, 14], x[i, 15], x[i, 16])
+        out[i, 2] = contact_solve(x[i, 17], x[i, 18], x[i, 19], x[i, 20],
+                                  ti.cast(x[i, 21], ti.i32), x[i, 22])
+        out[i, 3] = sine_irregularity(x[i, 25], x[i, 23], x[i, 24])
+        out[i, 4] = ti.cast(slot_of(ti.cast(x[i, 25], ti.i32), ti.cast(x[i, 26], ti.i32)),
+                            ti.f64)
+        out[i, 5] = snap_to_node(x[i, 27])
+
+
+def probe_laws(x: np.ndarray) -> np.ndarray:
+    """The kernels' law twins at the rows of ``x`` (see ``_probe_laws``), shape (n, 6)."""
+    init()
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    out = np.zeros((x.shape[0], 6))
+    _probe_laws(x, out)
+    return out
 
 
 @ti.data_oriented
@@ -102,9 +172,8 @@ class BatchEngine:
     template kernel would recompile it).
 
     Shapes: B instances in G = ceil(B / LANES) groups, n rail DOFs, ns sleeper slots, nd
-    vehicle DOFs (nq upper + nw wheels), nv void slots, nrec recorded rows with
-    nch = 3 nw + 2 nv + nq channels per instance (contact force, rail under and displacement
-    of each wheel; each void's sleeper and ballast mass; the upper vehicle DOFs), and nfr
+    vehicle DOFs (nq upper + nw wheels), nv void slots, nrec recorded rows of the channels of
+    ``tmem.engine.layout.CHANNELS`` (column ``col_<name> + k`` of a row), and nfr
     frames (the rail's nodal deflections and every sleeper slot's sleeper and ballast
     displacement, at every ``frame_every``-th recorded row; nfr = 0: none). Lane-vector fields (rail): index [g, p];
     scalar fields: index [b] with b = LANES g + l. Rail rows are padded by HB zeros at both
@@ -115,9 +184,13 @@ class BatchEngine:
         init()
         G = n_groups(B)
         Bp = G * LANES
+        if not 1 <= nw <= MAX_WHEELS:
+            raise ValueError(f"a batch takes 1 to {MAX_WHEELS} wheels per vehicle, got {nw}")
         nd = nq + nw
         nv1 = max(nv, 1)
-        nch = 3 * nw + 2 * nv1 + nq
+        nch = n_channels(nw, nv1, nq)
+        for name, cols in channel_slices(nw, nv1, nq).items():  # compile-time column offsets
+            setattr(self, f"col_{name}", cols.start)
         self.shape = (B, n, ns, nq, nw, nv, nrec, winkler, nfr, layer)
         self.layer = int(bool(layer))
         self.B, self.G, self.Bp = B, G, Bp
@@ -167,6 +240,7 @@ class BatchEngine:
         self.xdd = ti.field(f64, shape=(Bp, nd))
         self.xdp = ti.field(f64, shape=(Bp, nd))
         self.F = ti.field(f64, shape=(Bp, nw))
+        self.dstar = ti.field(f64, shape=(Bp, nw))  # wheel compressions without contact force
         self.fw = ti.field(f64, shape=(Bp, nw))
         # statistics and records
         self.fmax = ti.field(f64, shape=(Bp, nw))
@@ -246,16 +320,6 @@ class BatchEngine:
         return g, ((Ad * B + A * Bd) * S + A * B * Sd - g * EI * Qd) * iq
 
     @ti.func
-    def support(self, d, dd, k2, c2, phi, gap, tl):
-        """Support force under a sleeper (tmem.track.support_force)."""
-        f = phi * (k2 * d + c2 * dd)
-        if tl != 0:
-            f = 0.0
-            if d > gap:
-                f = ti.max(0.0, phi * (k2 * (d - gap) + c2 * dd))
-        return f
-
-    @ti.func
     def layer_rate(self, b, r):
         """Absorbing-layer damping rate alpha(r) [1/s] (tmem.rail.absorbing_rate)."""
         L = self.par[b, PIDX["lay_len"]]
@@ -266,26 +330,6 @@ class BatchEngine:
             alpha = self.par[b, PIDX["lay_rate"]] * ti.pow(ti.min(depth / L, 1.0),
                                                            self.par[b, PIDX["lay_pow"]])
         return alpha
-
-    @ti.func
-    def contact_solve(self, c, s, G, kH, kind, F0):
-        """Solve F = H(c - s F) for one wheel, H tensionless Hertz or linear. For Hertz the
-        function F - H(c - s F) is concave and increasing, so Newton never overshoots."""
-        F = 0.0
-        if c > 0.0:
-            if kind == CONTACT_LINEAR:
-                F = kH * c / (1.0 + kH * s)
-            else:
-                F = ti.min(ti.max(F0, 0.0), c / s)
-                for _ in range(50):
-                    q = ti.sqrt(ti.max(c - s * F, 0.0) / G)
-                    g = F - q * q * q
-                    Fn = ti.max(F - g / (1.0 + 1.5 * s * q / G), 0.0)
-                    done = ti.abs(Fn - F) <= 1e-10 * (1.0 + F)
-                    F = Fn
-                    if done:
-                        break
-        return F
 
     @ti.func
     def finite(self, x):
@@ -308,7 +352,7 @@ class BatchEngine:
 
     @ti.func
     def slot(self, i):
-        return (i + SLOT_OFFSET * self.ns) % self.ns
+        return slot_of(i, self.ns)
 
     @ti.func
     def segment(self, b, s1):
@@ -379,10 +423,8 @@ class BatchEngine:
             ys = self.ys[b, sl] + dt * self.vs[b, sl] + half * self.as_[b, sl]
             self.ys[b, sl] = ys
             self.yb[b, sl] = self.yb[b, sl] + dt * self.vb[b, sl] + half * self.ab[b, sl]
-            z = (i * Ls - s1 - r_rear) * inv_h
-            # on a node up to round-off: always the element ahead (tmem.track.NODE_SNAP)
-            if ti.abs(z - ti.round(z)) < NODE_SNAP:
-                z = ti.round(z)
+            # on a node up to round-off: always the element ahead (tmem.laws.snap_to_nodes)
+            z = snap_to_node((i * Ls - s1 - r_rear) * inv_h)
             e = ti.min(ti.max(ti.cast(ti.floor(z), ti.i32), 0), n_el - 1)
             N, dN = self.shape_y(z - e, h, inv_h, phi_r, cphi)
             p0 = 2 * e + HB
@@ -398,10 +440,9 @@ class BatchEngine:
                 sr += dN[k] * up
                 vr += N[k] * (vk + dt * ak)
             # Eq. 1a/1c at the rail point w = N u - g P (the pad in series with the rail's
-            # in-element compliance g: exact statics); the pad stays at fixed x, so the damper
-            # sees dw/dt = N u_t - V N_r u + V g_r P (tmem.rail.in_element_compliance_slope)
+            # in-element compliance g: exact statics; tmem.laws.pad_force)
             gl, dgl = self.local_compliance(z - e, h, EI, kGA)
-            P = (k1 * (yr - ys) + c1 * (vr - V * sr - vsp)) / (1.0 + k1 * gl - c1 * V * dgl)
+            P = pad_force(yr, vr, sr, ys, vsp, k1, c1, V, gl, dgl)
             self.P[b, sl] = P
             for k in ti.static(range(4)):
                 self.R[g, p0 + k][l] -= N[k] * P
@@ -438,29 +479,26 @@ class BatchEngine:
         else:
             G = self.par[b, PIDX["G"]]
             kH = self.par[b, PIDX["kH"]]
-            dstar = ti.Vector([0.0, 0.0, 0.0, 0.0])
-            for j in ti.static(range(4)):
-                if ti.static(j < self.nw):
-                    r = nq + j
-                    # x holds the Taylor prediction x_n + dt v + dt^2/2 a, so the Newmark
-                    # predictor is x - a / a0; then u_w = u_w* - F / (a0 m_w)
-                    ustar = self.x[b, r] + (self.fw[b, j] * self.minv[b, r] - self.xdd[b, r]) / a0
-                    self.xdp[b, r] = ustar
-                    irr = 0.0
-                    if amp != 0.0:
-                        irr = amp * ti.sin(6.283185307179586 * (s1 - self.woff[j]) / lam)
-                    dstar[j] = ustar - (self.y[g, self.wdof[j] + HB][l] + yr_far) - irr
+            for j in range(nw):
+                r = nq + j
+                # x holds the Taylor prediction x_n + dt v + dt^2/2 a, so the Newmark
+                # predictor is x - a / a0; then u_w = u_w* - F / (a0 m_w)
+                ustar = self.x[b, r] + (self.fw[b, j] * self.minv[b, r] - self.xdd[b, r]) / a0
+                self.xdp[b, r] = ustar
+                irr = 0.0
+                if amp != 0.0:
+                    irr = sine_irregularity(s1 - self.woff[j], amp, lam)
+                self.dstar[b, j] = ustar - (self.y[g, self.wdof[j] + HB][l] + yr_far) - irr
             for _sweep in range(30):
                 change = 0.0
-                for j in ti.static(range(4)):
-                    if ti.static(j < self.nw):
-                        c = dstar[j]
-                        for k in ti.static(range(4)):
-                            if ti.static(k < self.nw and k != j):
-                                c -= self.S[b, j, k] * self.F[b, k]
-                        Fn = self.contact_solve(c, self.S[b, j, j], G, kH, kind, self.F[b, j])
-                        change = ti.max(change, ti.abs(Fn - self.F[b, j]))
-                        self.F[b, j] = Fn
+                for j in range(nw):
+                    c = self.dstar[b, j]
+                    for k in range(nw):
+                        if k != j:
+                            c -= self.S[b, j, k] * self.F[b, k]
+                    Fn = contact_solve(c, self.S[b, j, j], G, kH, kind, self.F[b, j])
+                    change = ti.max(change, ti.abs(Fn - self.F[b, j]))
+                    self.F[b, j] = Fn
                 if change <= 1e-7 or nw == 1:
                     break
         for j in range(nw):
@@ -507,7 +545,7 @@ class BatchEngine:
         for i in range(lo, hi + 1):
             vsp = self.vs[b, sl] + dt * self.as_[b, sl]
             vbp = self.vb[b, sl] + dt * self.ab[b, sl]
-            f = self.support(self.ys[b, sl] - self.yb[b, sl], vsp - vbp, k2, c2,
+            f = support_force(self.ys[b, sl] - self.yb[b, sl], vsp - vbp, k2, c2,
                              self.phi[b, sl], self.gap[b, sl], self.tl[b, sl])
             self.asn[b, sl] = (self.P[b, sl] - f + gs) * ms_inv
             ybl = yb_far
@@ -590,12 +628,12 @@ class BatchEngine:
                 if row < self.hist.shape[1]:
                     for j in range(nw):
                         dj = self.u[g, self.wdof[j] + HB][l] + yr_far
-                        self.hist[b, row, j] = self.F[b, j]
-                        self.hist[b, row, nw + j] = dj
+                        self.hist[b, row, self.col_contact_force + j] = self.F[b, j]
+                        self.hist[b, row, self.col_rail_deflection + j] = dj
                         xw = dj
                         if kind != CONTACT_PRESCRIBED:
                             xw = self.x[b, nq + j]
-                        self.hist[b, row, 2 * nw + j] = xw
+                        self.hist[b, row, self.col_wheel_displacement + j] = xw
                     for k in range(nv):
                         i = self.vidx[b, k]
                         val = ti.math.nan
@@ -603,10 +641,10 @@ class BatchEngine:
                         if i >= lo and i <= hi:
                             val = self.ys[b, self.slot(i)]
                             valb = self.yb[b, self.slot(i)]
-                        self.hist[b, row, 3 * nw + k] = val
-                        self.hist[b, row, 3 * nw + self.nv + k] = valb
+                        self.hist[b, row, self.col_void_sleeper_displacement + k] = val
+                        self.hist[b, row, self.col_void_ballast_displacement + k] = valb
                     for r in range(nq):
-                        self.hist[b, row, 3 * nw + 2 * self.nv + r] = self.x[b, r]
+                        self.hist[b, row, self.col_vehicle_upper + r] = self.x[b, r]
                 if ti.static(self.nfr > 0):
                     fe = self.ipar[b, IIDX["frame_every"]]
                     if fe > 0 and row % fe == 0 and row // fe < self.nfr and b < self.B:

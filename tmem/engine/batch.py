@@ -1,0 +1,305 @@
+"""Packing, upload, kernel calls and decoding for one batch of structurally equal instances.
+
+``run_group(instances, ...)`` is the engine's one entry point: it packs every instance's
+parameters into structured rows (``tmem.engine.layout.PARAM_DTYPE``), uploads them and the
+initial state into a :class:`~tmem.engine.kernels.BatchEngine` of the batch's shape (one per
+shape and process: a new field shape recompiles the kernels), advances it in chunks and
+decodes the history into :class:`~tmem.results.RunResult` by the channel table.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from numpy.lib import recfunctions as rfn
+
+from ..instance import Instance, effective_factors, newmark_constants
+from ..laws import slot_of
+from ..model import GRAVITY
+from ..results import Frames, RunResult
+from ..stability import describe, divergence_bounds
+from .layout import (CONTACT_HERTZ, CONTACT_LINEAR, CONTACT_PRESCRIBED, HB, IIDX, IPARAM_DTYPE,
+                     LANES, PARAM_DTYPE, decode, n_groups)
+
+_ENGINES: dict = {}
+timing: dict = {}  # of the last kernel batch: setup_s, kernel_s, instance_steps, engine_bytes
+
+
+def _engine(shape):
+    from .kernels import BatchEngine
+
+    if shape not in _ENGINES:
+        _ENGINES[shape] = BatchEngine(*shape)
+    return _ENGINES[shape]
+
+
+def structure_key(inst: Instance):
+    """Instances with equal keys share a kernel batch: same mesh, rail section, wheel
+    layout, track kind and time integration (the Newmark constants are per batch)."""
+    num = inst.scenario.numerics
+    return (inst.mesh, inst.scenario.track.rail, inst.scenario.track.kind, inst.n_slots,
+            inst.vehicle.n_upper, tuple(inst.vehicle.wheel_offsets), inst.vehicle.prescribed,
+            num.dt, num.newmark_gamma, num.newmark_beta)
+
+
+def n_recorded_rows(inst: Instance, record: bool = True) -> int:
+    """Rows of the recorded series of ``inst`` (0 without recording)."""
+    if not record:
+        return 0
+    return (inst.n_total - inst.rec_start) // inst.scenario.numerics.record_every + 1
+
+
+def pack(inst: Instance) -> tuple[np.void, np.void]:
+    """The kernel's parameters of one instance: (float row of PARAM_DTYPE, integer row of
+    IPARAM_DTYPE)."""
+    sc, tr, num = inst.scenario, inst.scenario.track, inst.scenario.numerics
+    c = newmark_constants(num.dt, num.newmark_gamma, num.newmark_beta)
+    sw = 1.0 if tr.self_weight else 0.0
+    ballasted = tr.kind == "ballasted"
+    irr = sc.irregularity
+    par = np.zeros((), PARAM_DTYPE)
+    values = dict(
+        dt=num.dt, V=inst.speed, h=inst.mesh.h, phi=inst.bands.phi, r_rear=inst.mesh.r_rear,
+        r_front=inst.mesh.r_front, Ls=tr.sleeper_spacing, k1=tr.k1, c1=tr.c1, k2=tr.k2, c2=tr.c2,
+        k3=tr.k3 if ballasted else 0.0, c3=tr.c3 if ballasted else 0.0,
+        kbs=tr.k_bs if ballasted else 0.0, cbs=tr.c_bs if ballasted else 0.0,
+        ms_inv=1.0 / tr.m_s if tr.has_sleepers else 0.0,
+        mb_inv=1.0 / tr.m_b if ballasted else 0.0,
+        gs=sw * tr.m_s * GRAVITY, gb=sw * tr.m_b * GRAVITY if ballasted else 0.0,
+        sw=sw * GRAVITY if tr.kind != "winkler" else 0.0,
+        cf=tr.winkler_c if tr.kind == "winkler" else 0.0,
+        yr_far=inst.y_far[0], ys_far=inst.y_far[1], yb_far=inst.y_far[2],
+        G=sc.contact.G, kH=sc.contact.k_H,
+        amp=irr.amplitude if irr.kind == "sine" else 0.0,
+        lam=irr.wavelength if irr.kind == "sine" else 1.0, s_init=inst.s_init,
+        EI=tr.rail.EI, kGA=tr.rail.kappa_GA, inv_h=1.0 / inst.mesh.h,
+        cphi=1.0 / (1.0 + inst.bands.phi), lay_len=inst.mesh.layer_length,
+        lay_rate=inst.mesh.layer_rate, lay_pow=inst.mesh.layer_power, **{
+            k: c[k] for k in ("a0", "a1", "a2", "a3", "a4", "a5", "a6", "a7")},
+    )
+    contact = (CONTACT_PRESCRIBED if inst.vehicle.prescribed else
+               CONTACT_HERTZ if sc.contact.kind == "hertz" else CONTACT_LINEAR)
+    for k, v in values.items():
+        par[k] = v
+    ipar = np.zeros((), IPARAM_DTYPE)
+    ivalues = dict(
+        contact=contact, nvoid=len(sc.voids), n_elem=inst.mesh.n_elem,
+        sleepers=int(tr.has_sleepers), tensionless=int(tr.tensionless_ballast),
+        rec_start=inst.rec_start, rec_every=num.record_every, hi_prev=inst.sleeper_hi,
+        n_total=inst.n_total, diverged=0, frame_every=0,
+    )
+    for k, v in ivalues.items():
+        ipar[k] = v
+    return par, ipar
+
+
+def _capacity(n: int, minimum: int) -> int:
+    """Round a batch dimension up to a power of two: batches of similar size share one
+    compiled kernel (field shapes are compile-time constants)."""
+    return max(minimum, 1 << max(0, int(n - 1).bit_length()))
+
+
+def _lanes(arr: np.ndarray, G: int) -> np.ndarray:
+    """Per-instance array (Bp, ...) -> lane layout (G, ..., LANES) of the engine."""
+    return np.ascontiguousarray(np.moveaxis(arr.reshape((G, LANES) + arr.shape[1:]), 1, -1))
+
+
+def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
+              done: list[int] | None = None, total: int = 0, record: bool = True,
+              frame_every: int = 0, final_state: bool = False) -> list[RunResult]:
+    """Simulate instances of one structure (equal ``structure_key``) as one kernel batch.
+
+    progress(done, total) is called between chunks of ``chunk_steps`` steps with the
+    instance-steps done so far (``done[0]``, shared across groups) out of ``total``;
+    ``record=False`` keeps only the passage statistics; ``frame_every=k > 0`` keeps
+    snapshots of the segment at every k-th recorded row; ``final_state`` keeps the rail's
+    final DOFs (``RunResult.final_rail_deflection``).
+    """
+    done = [0] if done is None else done
+    t0 = time.perf_counter()
+    first = insts[0]
+    B = len(insts)
+    g_active = n_groups(B)
+    cap = _capacity(B, LANES)
+    G = n_groups(cap)
+    Bp = G * LANES
+    padded = insts + [insts[-1]] * (Bp - B)  # idle lanes repeat the last instance
+    n, ns = first.mesh.n_dof, first.n_slots
+    nq, nw = first.vehicle.n_upper, first.vehicle.n_wheels
+    nv = _capacity(max(len(i.scenario.voids) for i in insts), 8)
+    nrec = max(n_recorded_rows(i, record) for i in insts)
+    nrec = _capacity(nrec, 1) if nrec else 0
+    winkler = first.scenario.track.kind == "winkler"
+    nfr = _capacity((nrec - 1) // frame_every + 1, 1) if frame_every and nrec else 0
+    eng = _engine((cap, n, ns, nq, nw, nv, nrec, winkler, nfr, first.mesh.n_layer > 0))
+    nd, nv1 = eng.nd, eng.nv
+
+    b = first.bands
+    eng.Mb.from_numpy(b.M)
+    eng.Gb.from_numpy(b.G)
+    eng.Wb.from_numpy(b.W)
+    eng.Ab.from_numpy(b.A)
+    eng.lay_rows[None] = 2 * (first.mesh.n_layer + 1) if first.mesh.n_layer else 0
+    eng.grav.from_numpy(b.gravity)
+    fixed = np.zeros(n, dtype=np.int32)
+    fixed[list(first.mesh.fixed_dofs)] = 1
+    eng.fixed.from_numpy(fixed)
+    eng.wdof.from_numpy(first.wheel_dofs.astype(np.int32))
+    eng.woff.from_numpy(first.vehicle.wheel_offsets.astype(float))
+
+    LU, Z, S = effective_factors(padded[: g_active * LANES])
+    LU = np.concatenate([LU, np.repeat(LU[-1:], Bp - len(LU), axis=0)])
+    Z = np.concatenate([Z, np.repeat(Z[-1:], Bp - len(Z), axis=0)])
+    S = np.concatenate([S, np.repeat(S[-1:], Bp - len(S), axis=0)])
+    par = np.zeros(Bp, PARAM_DTYPE)
+    ipar = np.zeros(Bp, IPARAM_DTYPE)
+    u = np.zeros((Bp, n + 2 * HB))
+    a = np.zeros((Bp, n + 2 * HB))
+    slot_f = {k: np.zeros((Bp, ns)) for k in ("ys", "yb", "as_", "phi", "gap")}
+    tl = np.zeros((Bp, ns), dtype=np.int32)
+    vidx = np.zeros((Bp, nv1), dtype=np.int32)
+    vphi = np.ones((Bp, nv1))
+    vgap = np.zeros((Bp, nv1))
+    Kv = np.zeros((Bp, nd, nd))
+    Cv = np.zeros((Bp, nd, nd))
+    minv = np.zeros((Bp, nd))
+    fg = np.zeros((Bp, nd))
+    x = np.zeros((Bp, nd))
+    F = np.zeros((Bp, nw))
+    lim = np.zeros((Bp, 2))
+    xlim = np.zeros((Bp, nd))
+    for k, inst in enumerate(padded):
+        par[k], ipar[k] = pack(inst)
+        ipar[k]["frame_every"] = frame_every if nfr else 0
+        u[k, HB : HB + n], a[k, HB : HB + n] = inst.u0, inst.a0_rail
+        slot_f["ys"][k], slot_f["yb"][k], slot_f["as_"][k] = inst.ys0, inst.yb0, inst.as0
+        for i in range(inst.sleeper_lo, inst.sleeper_hi + 1):
+            s = slot_of(i, ns)
+            ph, gp, t = inst.support_params(i)
+            slot_f["phi"][k, s], slot_f["gap"][k, s], tl[k, s] = ph, gp, int(t)
+        for j, vd in enumerate(inst.scenario.voids):
+            vidx[k, j], vphi[k, j], vgap[k, j] = vd.sleeper, 1.0 - vd.loss, vd.gap
+        veh = inst.vehicle
+        Kv[k], Cv[k], fg[k] = veh.K, veh.C, veh.gravity
+        minv[k] = 0.0 if veh.prescribed else 1.0 / veh.mass
+        x[k], F[k] = inst.x0, inst.F0
+        f_lim, d_lim, xlim[k] = divergence_bounds(inst)
+        lim[k] = f_lim, d_lim
+    c = newmark_constants(first.dt, first.scenario.numerics.newmark_gamma,
+                          first.scenario.numerics.newmark_beta)
+    eng.par.from_numpy(rfn.structured_to_unstructured(par))
+    eng.ipar.from_numpy(rfn.structured_to_unstructured(ipar))
+    eng.LU.from_numpy(_lanes(LU, G))
+    eng.Z.from_numpy(_lanes(Z, G))
+    eng.S.from_numpy(S)
+    zeros_rail = np.zeros((G, n + 2 * HB, LANES))
+    eng.u.from_numpy(_lanes(u, G))
+    eng.v.from_numpy(zeros_rail)
+    eng.a.from_numpy(_lanes(a, G))
+    eng.w1.from_numpy(_lanes(c["a0"] * u + c["a3"] * a, G))
+    eng.w2.from_numpy(_lanes(c["a1"] * u + c["a5"] * a, G))
+    eng.R.from_numpy(zeros_rail)
+    eng.y.from_numpy(zeros_rail)
+    eng.Fv.from_numpy(_lanes(F, G))
+    eng.ys.from_numpy(slot_f["ys"])
+    eng.yb.from_numpy(slot_f["yb"])
+    eng.as_.from_numpy(slot_f["as_"])
+    for name in ("vs", "vb", "ab", "P", "asn", "abn"):
+        getattr(eng, name).from_numpy(np.zeros((Bp, ns)))
+    eng.phi.from_numpy(slot_f["phi"])
+    eng.gap.from_numpy(slot_f["gap"])
+    eng.tl.from_numpy(tl)
+    eng.vidx.from_numpy(vidx)
+    eng.vphi.from_numpy(vphi)
+    eng.vgap.from_numpy(vgap)
+    eng.Kv.from_numpy(Kv)
+    eng.Cv.from_numpy(Cv)
+    eng.minv.from_numpy(minv)
+    eng.fg.from_numpy(fg)
+    eng.x.from_numpy(x)
+    eng.xd.from_numpy(np.zeros((Bp, nd)))
+    eng.xdd.from_numpy(np.zeros((Bp, nd)))
+    eng.xdp.from_numpy(np.zeros((Bp, nd)))
+    eng.F.from_numpy(F)
+    eng.fw.from_numpy(np.zeros((Bp, nw)))
+    eng.fmax.from_numpy(np.full((Bp, nw), -np.inf))
+    eng.fmin.from_numpy(np.full((Bp, nw), np.inf))
+    eng.dmax.from_numpy(np.full(Bp, -np.inf))
+    eng.vmax.from_numpy(np.full(Bp, -np.inf))
+    eng.hist.from_numpy(np.full(eng.hist.shape, np.nan))
+    eng.lim.from_numpy(lim)
+    eng.xlim.from_numpy(xlim)
+    eng.div_step.from_numpy(np.zeros(Bp, dtype=np.int32))
+    eng.div_value.from_numpy(np.zeros(Bp))
+
+    n_max = max(i.n_total for i in insts)
+    t_kernel = time.perf_counter()
+    for n0 in range(0, n_max, chunk_steps):
+        n1 = min(n0 + chunk_steps, n_max)
+        eng.advance(n0, n1, g_active)
+        if progress is not None:
+            done[0] += sum(max(0, min(n1, i.n_total) - n0) for i in insts)
+            progress(done[0], total)
+    wall = time.perf_counter() - t0
+    timing.update(setup_s=t_kernel - t0, kernel_s=time.perf_counter() - t_kernel,
+                  instance_steps=sum(i.n_total for i in insts), engine_bytes=eng.nbytes(),
+                  batch=B, capacity=cap)
+
+    hist = eng.hist.to_numpy()
+    frames = (eng.fr_rail.to_numpy(), eng.fr_ys.to_numpy(), eng.fr_yb.to_numpy()) if nfr else None
+    fmax, fmin = eng.fmax.to_numpy(), eng.fmin.to_numpy()
+    dmax, vmax = eng.dmax.to_numpy(), eng.vmax.to_numpy()
+    ip = eng.ipar.to_numpy()
+    div_step, div_value = eng.div_step.to_numpy(), eng.div_value.to_numpy()
+    final = eng.rail_deflection() if final_state else None
+    out = []
+    for k, inst in enumerate(insts):
+        nr = n_recorded_rows(inst, record)
+        rows = inst.rec_start + np.arange(nr) * inst.scenario.numerics.record_every
+        series = decode(hist[k, :nr], nw, nv1, nq, len(inst.scenario.voids))
+        if inst.scenario.track.kind != "ballasted":
+            series["void_ballast_displacement"][:] = np.nan
+        code = int(ip[k, IIDX["diverged"]])
+        nvk = len(inst.scenario.voids)
+        out.append(RunResult(
+            scenario=inst.scenario, t=rows * inst.dt, position=inst.position(rows), **series,
+            static_wheel_load=inst.vehicle.static_loads.copy(),
+            max_contact_force=fmax[k].copy(), min_contact_force=fmin[k].copy(),
+            max_rail_deflection=float(dmax[k]),
+            max_void_sleeper_displacement=float(vmax[k]) if nvk else float("nan"),
+            diverged=bool(code),
+            diverged_reason=(describe(code, int(div_step[k]), float(div_value[k]), inst.dt)
+                             if code else None),
+            dt=inst.dt, n_steps=inst.n_total, wall_time_s=wall,
+            frames=_frames(inst, rows, frame_every, *(f[k] for f in frames)) if frames else None,
+            final_rail_deflection=final[k].copy() if final is not None else None,
+        ))
+    return out
+
+
+def _frames(inst: Instance, rows: np.ndarray, every: int, rail, ys, yb) -> Frames:
+    """Frames of one instance from the engine's snapshot rows (sleeper slots -> indices)."""
+    from ..track import sleepers_in_segment
+
+    keep = np.arange(0, len(rows), every)
+    tr = inst.scenario.track
+    ns = inst.n_slots
+    index = np.zeros((len(keep), ns), dtype=np.int64)
+    used = np.zeros((len(keep), ns), dtype=bool)
+    ys_out = np.full((len(keep), ns), np.nan)
+    yb_out = np.full((len(keep), ns), np.nan)
+    for f, row in enumerate(keep):
+        if not tr.has_sleepers:
+            continue
+        lo, hi = sleepers_in_segment(float(inst.position(rows[row])), tr.sleeper_spacing,
+                                     inst.mesh.r_rear, inst.mesh.r_front)
+        idx = np.arange(lo, hi + 1)
+        sl = [slot_of(int(i), ns) for i in idx]
+        index[f, : len(idx)] = idx
+        used[f, : len(idx)] = True
+        ys_out[f, : len(idx)] = ys[f, sl]
+        if tr.kind == "ballasted":
+            yb_out[f, : len(idx)] = yb[f, sl]
+    return Frames(rows=keep, node_r=inst.mesh.r_rear + inst.mesh.h * np.arange(inst.mesh.n_nodes), rail_deflection=rail[: len(keep)].copy(),
+                  sleeper_used=used, sleeper_index=index, sleeper_displacement=ys_out, ballast_displacement=yb_out)
