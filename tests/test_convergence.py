@@ -1,6 +1,7 @@
 """Rung 5 of the verification ladder: convergence in time step, element size and truncated
 length, for the quantity the project is about -- the peak wheel-rail contact force over a
-hanging sleeper (SPEC sections 2 and 4).
+hanging sleeper (docs/model.md, "The explicit-implicit step"; docs/model.md, "Verification
+ladder").
 
 Case: section 4.2 case 1 (scenarios/paper_4_2_case1.toml): the 10-DOF vehicle (Table 2 as-is,
 82.45 kN static wheel load) on the ballasted track (Table 3), one fully hanging sleeper at

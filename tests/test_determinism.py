@@ -1,10 +1,11 @@
 """Determinism tier: an instance's numbers do not depend on how it is batched or threaded.
 
-SPEC section 3: samples are reproducible whatever the batch size or thread count. The engine
-promises this by never mixing instances in arithmetic (tmem.simulate, tmem.engine): every
-instance is advanced by its own serial time loop, whichever batch, SIMD lane or thread runs
-it. So the comparisons here are *bitwise*, not within a tolerance: a single differing bit
-means an instance's result depends on its neighbours, its batch position or the schedule.
+docs/model.md, "Ensembles and statistics": samples are reproducible whatever the batch size or
+thread count. The engine promises this by never mixing instances in arithmetic (tmem.simulate,
+tmem.engine): every instance is advanced by its own serial time loop, whichever batch, SIMD
+lane or thread runs it. So the comparisons here are *bitwise*, not within a tolerance: a single
+differing bit means an instance's result depends on its neighbours, its batch position or the
+schedule.
 
 Runs are short and coarse (dt = 5e-5 s, 0.5 m elements, a few metres of passage): this is
 about determinism, not accuracy. All instances share one mesh and one time step, so that

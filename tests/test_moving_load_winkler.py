@@ -1,5 +1,6 @@
-"""Rung 1 of the verification ladder (SPEC section 4): the moving-element solver against the
-closed-form steady state of a constant load on a damped Winkler foundation.
+"""Rung 1 of the verification ladder (docs/model.md, "Verification ladder"): the
+moving-element solver against the closed-form steady state of a constant load on a damped
+Winkler foundation.
 
 A constant 100 kN load (vehicle kind ``"load"``) moves along the Table 3 rail (Timoshenko,
 rho_A 60.64 kg/m, EI 6.7557e6 N m^2, kappa 0.4, G A and rho I from E 2.1e11 Pa, nu 0.3,

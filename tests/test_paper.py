@@ -1,5 +1,5 @@
-"""Rung 4 of the verification ladder (SPEC section 4): the source paper's section 4.2
-statements, reproduced with scenarios/paper_4_2_case1.toml as it stands (Table 2 read as-is
+"""Rung 4 of the verification ladder (docs/model.md, "Verification ladder"): the source
+paper's section 4.2 statements, reproduced with scenarios/paper_4_2_case1.toml as it stands (Table 2 read as-is
 on one rail, weightless track, 0.25 m elements, dt 2e-5 s) and the case numbering of
 tmem.sweep.case_voids (case 1: one hanging sleeper at sleeper 0; case k >= 2: hanging
 sleepers 0 and k, k - 1 supported between them).
@@ -34,7 +34,8 @@ def forces() -> dict[float, dict[int, float]]:
 def test_case2_is_lowest_and_about_9_percent_below_case1(forces):
     """320 km/h (Fig. 6): case 2's maximum is the lowest of cases 1-9 although it has two
     hanging sleepers, and 5-13 % below case 1's (paper: "about 9 %"; measured -8.7 % without
-    and -9.0 % with the pads' in-element compliance, SPEC section 2)."""
+    and -9.0 % with the pads' in-element compliance: docs/model.md, "Point forces inside
+    elements")."""
     f = forces[320.0]
     assert min(f, key=f.get) == 2
     drop = f[2] / f[1] - 1.0

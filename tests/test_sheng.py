@@ -1,5 +1,5 @@
-"""Rung 3 of the verification ladder (SPEC section 4): the source paper's section 4.1 case
-(after Sheng et al.), scenarios/sheng_4_1.toml: one 1350 kg wheel at 80 m/s on a Timoshenko
+"""Rung 3 of the verification ladder (docs/model.md, "Verification ladder"): the source
+paper's section 4.1 case (after Sheng et al.), scenarios/sheng_4_1.toml: one 1350 kg wheel at 80 m/s on a Timoshenko
 rail (Table 1) over pads, sleepers and springs to ground, linear contact k_H = 1.4e9 N/m,
 sine roughness 10 um / 0.04 m (2000 Hz), 100 kN static load, damping 5e4 N s/m in pad and
 support (our choices, stated in the scenario file).
@@ -99,8 +99,8 @@ def test_fixed_frame_statics_are_exact_with_the_in_element_compliance(sheng, n_p
     """A static load anywhere inside an element: interpolated deflection plus the clamped
     element's local compliance g(xi) equals the exact discretely supported solution
     (tmem.exact_static, a node at the load) to 1e-12; without g the rail is too stiff by
-    more than 0.5 % (0.6-3 %: the shear kink the cubic shape functions miss, SPEC section 2).
-    Nodes (0, 0.3 m on the coarser meshes) are exact either way."""
+    more than 0.5 % (0.6-3 %: the shear kink the cubic shape functions miss; docs/model.md,
+    "Point forces inside elements"). Nodes (0, 0.3 m on the coarser meshes) are exact either way."""
     trk = build_track(sheng, n_per_bay, -36.0, 36.0)
     exact = {x: static_solution(sheng.track, 1e5, x)["y_load"] for x in (0.0, 0.17, 0.3, 0.41)}
     for x, y in exact.items():

@@ -1,4 +1,5 @@
-"""Rung 2 of the verification ladder (SPEC section 4): static and quasi-static response.
+"""Rung 2 of the verification ladder (docs/model.md, "Verification ladder"): static and
+quasi-static response.
 
 A 100 kN point load (vehicle kind ``"load"``, at r = 0) rests over a sleeper or at mid-span on
 the Table 3 ballasted track and on the Table 1 sleeper-on-spring track (weightless tracks:
@@ -190,12 +191,13 @@ def test_sleepers_on_nodes_match_independent_solution(track, position, h):
 def test_sleepers_inside_elements_match_with_in_element_compliance(track, position):
     """With sleepers inside elements (h = 0.25, 0.125, 0.0625 m) the pad forces enter through
     the cubic shape functions, which cannot represent the shear kink under a point force
-    (SPEC section 2). tmem puts each pad in series with the missing compliance g(xi) (the
-    element clamped at both nodes, exact), so the static solution is exact again: deflection
-    under the load, rail at each pad, sleeper and ballast displacements equal the independent
-    solution to 1e-9 (measured ~1e-13). Without the correction the deflection under the load
-    was 0.35-0.6 % low at h = 0.25 (equal, within 2 %, to the first-order estimate
-    sum_i F_i^2 g(xi_i) / P): the check below would fail by five orders of magnitude."""
+    (docs/model.md, "Point forces inside elements"). tmem puts each pad in series with the
+    missing compliance g(xi) (the element clamped at both nodes, exact), so the static solution
+    is exact again: deflection under the load, rail at each pad, sleeper and ballast
+    displacements equal the independent solution to 1e-9 (measured ~1e-13). Without the
+    correction the deflection under the load was 0.35-0.6 % low at h = 0.25 (equal, within 2 %,
+    to the first-order estimate sum_i F_i^2 g(xi_i) / P): the check below would fail by five
+    orders of magnitude."""
     x0 = POSITIONS[position]
     ref = _reference(track, x0)
     rail = _reference_track(track).rail

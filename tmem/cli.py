@@ -533,8 +533,9 @@ def verify(
     rung: Annotated[Optional[list[int]], typer.Option(
         "--rung", help="Run only this rung (1-5), repeatable. Default: all.")] = None,
 ) -> None:
-    """Run the verification ladder (SPEC section 4) and print check, measured, expected,
-    tolerance and pass for every check. Exits 1 if any check fails (a few minutes)."""
+    """Run the verification ladder (docs/model.md, "Verification ladder") and print check,
+    measured, expected, tolerance and pass for every check. Exits 1 if any check fails (a few
+    minutes)."""
     from .verify import RUNGS, format_table, run_ladder
 
     chosen = sorted(set(rung or RUNGS))

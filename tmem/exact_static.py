@@ -1,7 +1,7 @@
 """Exact static solution of a discretely supported Timoshenko rail, independent of the solver.
 
-Used to check the moving-element solver at rest (SPEC section 4, rung 2: ``tmem verify`` and
-the tests). Nothing here comes from tmem's discretisation (``tmem.rail``,
+Used to check the moving-element solver at rest (docs/model.md, "Verification ladder",
+rung 2: ``tmem verify`` and the tests). Nothing here comes from tmem's discretisation (``tmem.rail``,
 ``tmem.instance``): a long finite rail (``n_sleepers`` sleepers at spacing ``L_s``, free
 ends far from the load) is built from *exact* static Timoshenko beam elements
 with nodes at every sleeper and at the load point, so the nodal solution is exact for this

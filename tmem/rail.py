@@ -152,7 +152,7 @@ def in_element_compliance(xi, h: float, EI: float, kappa_GA: float):
     force of the element *clamped at both ends*: g = 1 / (stiffness of the load point), found
     exactly by splitting the element at xi into two interdependent elements (exact in statics)
     and condensing their clamped ends. Zero at the nodes. A pad force P applied at xi then
-    meets the rail at N(xi)^T u - g(xi) P (SPEC section 2, "Point forces inside elements").
+    meets the rail at N(xi)^T u - g(xi) P (docs/model.md, "Point forces inside elements").
     """
     return in_element_compliance_and_slope(xi, h, EI, kappa_GA)[0]
 

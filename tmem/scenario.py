@@ -383,8 +383,8 @@ def _read_rail(table: _Table) -> tuple[Rail, dict]:
     E = table.number("youngs_modulus_Pa", 2.1e11)
     nu = table.number("poisson_ratio", 0.3, lambda v: None if -1.0 < v < 0.5 else f"must be in (-1, 0.5), got {v:g}")
     rho = table.number("density_kg_m3", 7850.0)
-    # Only rho*A and E*I are given in the paper (SPEC "Known slips"): the cross-section
-    # follows from steel's E and rho, the shear modulus from nu.
+    # Only rho*A and E*I are given in the paper (docs/model.md, "Readings of the source
+    # paper"): the cross-section follows from steel's E and rho, the shear modulus from nu.
     area = rho_A / rho  # [m^2]
     inertia = EI / E  # second moment of area [m^4]
     G = E / (2.0 * (1.0 + nu))  # shear modulus [Pa]

@@ -1,10 +1,11 @@
 """Parameter grids: the source paper's void patterns (section 4.2 cases) x speeds, run as one
 batched ensemble.
 
-Case numbering (SPEC "Known slips"; the paper's Fig. 5 and section 4.2): case 1 is one fully
-hanging sleeper at the reference sleeper 0; case k >= 2 is two fully hanging sleepers, 0 and
-k, with k - 1 fully supported sleepers between them (cases 7, 8, 9 = 6, 7, 8 between). The
-paper regards case 1 as two hanging sleepers infinitely far apart.
+Case numbering (docs/model.md, "Readings of the source paper"; the paper's Fig. 5 and
+section 4.2): case 1 is one fully hanging sleeper at the reference sleeper 0; case k >= 2 is
+two fully hanging sleepers, 0 and k, with k - 1 fully supported sleepers between them (cases
+7, 8, 9 = 6, 7, 8 between). The paper regards case 1 as two hanging sleepers infinitely far
+apart.
 
 A grid point takes everything but the voids and the speed from the base scenario file (the
 track, vehicle, contact and numerics of ``scenarios/paper_4_2_case1.toml``), so every case

@@ -1,4 +1,5 @@
-"""The verification ladder (SPEC section 4) at sizes that finish in a few minutes.
+"""The verification ladder (docs/model.md, "Verification ladder") at sizes that finish in a
+few minutes.
 
 Every rung is a function returning :class:`Check` rows: what was measured, what it is
 compared with, the accepted interval and whether it passed. ``tmem verify`` prints them as a

@@ -1,5 +1,5 @@
 """Timoshenko rail on a continuous damped Winkler foundation: the continuous-foundation rung
-of the verification ladder (SPEC section 4, rung 1).
+of the verification ladder (docs/model.md, "Verification ladder", rung 1).
 
 Equations (downward positive, load ``q`` positive downward)::
 

@@ -1,4 +1,5 @@
-"""Convergence study of the peak contact force over one hanging sleeper (SPEC section 4, rung 5).
+"""Convergence study of the peak contact force over one hanging sleeper (docs/model.md,
+"Verification ladder", rung 5).
 
 The case of ``tests/test_convergence.py`` (section 4.2 case 1: 10-DOF vehicle, Table 2 as-is,
 ballasted track, one fully hanging sleeper at x = 0, 320 km/h), shortened to what the void
