@@ -223,7 +223,7 @@ def test_dask_missing_exits_2(monkeypatch, reference, tmp_path):
         result = _mc(*ENSEMBLE, "--out", out, flag, value)
         assert result.exit_code == 2, result.output
         assert f"error: {flag} needs Dask distributed" in result.stderr
-        assert "pip install 'tmem[dask]'" in result.stderr
+        assert "pip install '.[dask]'" in result.stderr
         assert not out.exists()
     out = tmp_path / "inprocess"
     result = _mc(*ENSEMBLE, "--batch", 4, "--out", out)

@@ -104,7 +104,8 @@ class DaskExecutor:
             import dask
         except ImportError:
             raise ExecutorError(f"{flag} needs Dask distributed, which is not installed: "
-                                "pip install 'tmem[dask]'") from None
+                                "pip install '.[dask]' in a tmem checkout "
+                                "(or from a git URL: pip install 'tmem[dask] @ git+URL')") from None
         # Workers must be spawned, never forked: a fork of a process that has initialised
         # Taichi hangs in its first kernel. The nanny reads this each time it (re)starts a
         # worker, so it is set for the whole process, not just around the cluster's start.
@@ -113,7 +114,8 @@ class DaskExecutor:
             from distributed import Client, LocalCluster
         except ImportError:
             raise ExecutorError(f"{flag} needs Dask distributed, which is not installed: "
-                                "pip install 'tmem[dask]'") from None
+                                "pip install '.[dask]' in a tmem checkout "
+                                "(or from a git URL: pip install 'tmem[dask] @ git+URL')") from None
         if scheduler is not None:
             try:
                 return cls(Client(scheduler))

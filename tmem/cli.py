@@ -281,10 +281,12 @@ def montecarlo(
     spawn: Spawn = False,
     scheduler: Annotated[Optional[str], typer.Option(
         "--scheduler", help="Run the batches on the Dask distributed scheduler at this "
-        "address (e.g. tcp://10.0.0.5:8786); needs tmem[dask]. See docs/cluster.md.")] = None,
+        "address (e.g. tcp://10.0.0.5:8786); needs the dask extra (pip install '.[dask]' in a "
+        "tmem checkout). See docs/cluster.md.")] = None,
     local_workers: Annotated[Optional[int], typer.Option(
         "--local-workers", min=1, help="Run the batches on a local Dask cluster of N worker "
-        "processes (one thread each; TMEM_THREADS = cores / N unless set); needs tmem[dask].")] = None,
+        "processes (one thread each; TMEM_THREADS = cores / N unless set); needs the dask extra "
+        "(pip install '.[dask]' in a tmem checkout).")] = None,
     overwrite: Overwrite = False,
     dry_run: DryRun = False,
 ) -> None:
