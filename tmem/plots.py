@@ -8,16 +8,23 @@
     Empirical exceedance curve ``P(DAF > d) = 1 - ECDF(d)`` on a log axis, with the
     pointwise Wilson band and the threshold estimates from the summary.
 ``p95_convergence.png``
-    Running P95 and its distribution-free CI against the number of samples (log axis):
-    has the Monte Carlo estimate settled?
+    Running P95 and its distribution-free CI against the number of samples (linear
+    axis): has the Monte Carlo estimate settled?
+
+A percentile's order-statistic interval has no upper bound below a minimum sample size
+(72 for P95 at 95 %, :func:`tmem.stats.quantile_ci_min_samples`). Such a bound is drawn
+open-ended (a dashed bar with an arrow to the edge of the axes and a hollow marker, or a
+hatched band to the edge) and the legend says why: an undefined bound is not a tight one.
 
 and of a pattern x speed sweep (``tmem sweep``, :func:`write_sweep_plots`):
 
 ``fig6_contact_force.png``
-    Contact force of the front wheel against its position near the hanging sleepers, one
-    panel per case, at one speed (the source paper's Fig. 6).
+    Contact force of every wheel against the front wheel's position near the hanging
+    sleepers, one panel per case, at one speed (the source paper's Fig. 6), with the
+    maximum over all wheels (the one the DAF takes) marked and its wheel named.
 ``fig7_daf.png``
-    DAF per case, one line per speed, and DAF against speed, one line per case (Fig. 7).
+    DAF per case (categories: markers side by side per speed, no lines across cases), and
+    DAF against speed, one line per case (Fig. 7).
 
 Each file is drawn to ``name.tmp.png`` in ``out_dir`` and moved into place with
 ``os.replace``, so a reader never sees a half-written image.
@@ -35,8 +42,9 @@ matplotlib.use("Agg")  # files only: no display needed on a compute node
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
 
-from .stats import running_quantile, wilson_interval  # noqa: E402
+from .stats import quantile_ci_min_samples, running_quantile, wilson_interval  # noqa: E402
 
 __all__ = ["write_plots", "write_sweep_plots", "PLOT_FILES", "SWEEP_PLOT_FILES", "DPI"]
 
@@ -55,7 +63,8 @@ def _save(fig, out_dir: Path, name: str) -> Path:
     final = out_dir / name
     tmp = out_dir / (Path(name).stem + ".tmp.png")
     try:
-        fig.tight_layout()
+        if fig.get_layout_engine() is None:  # a figure may set its own (Fig. 6)
+            fig.tight_layout()
         fig.savefig(tmp, dpi=DPI, format="png")
         os.replace(tmp, final)
     finally:
@@ -71,47 +80,88 @@ def _mark_thresholds(ax, thresholds: Sequence[float]) -> None:
                    label="thresholds" if i == 0 else None)
 
 
+def _open_note(q: float, conf: float) -> str:
+    """Legend text for a percentile bound that is not defined at this sample size."""
+    return (f"too few samples for a two-sided {100 * conf:g} % interval "
+            f"(P{100 * q:g} needs n >= {quantile_ci_min_samples(q, conf)})")
+
+
 def _histogram(daf, summary, thresholds):
+    conf = float(summary.get("confidence", 0.95))
     fig, ax = plt.subplots(figsize=(7, 4.5))
     bins = min(60, max(10, int(np.sqrt(daf.size))))
     ax.hist(daf, bins=bins, color="tab:blue", alpha=0.8)
+    _mark_thresholds(ax, thresholds)
     p95 = summary["percentiles"].get("P95")
     if p95 is not None:
         lo, hi = _nan(p95["lo"]), _nan(p95["hi"])
         if np.isfinite(lo) and np.isfinite(hi):
-            ax.axvspan(lo, hi, color="k", alpha=0.12, label="P95 CI")
+            ax.axvspan(lo, hi, color="k", alpha=0.12, label=f"{100 * conf:g} % CI of P95")
+        elif np.isfinite(lo):
+            # Open above: shaded to the edge of the axes, hatched, and said in the legend.
+            x_lim = ax.get_xlim()
+            ax.axvspan(lo, x_lim[1], facecolor="k", alpha=0.12, hatch="//", edgecolor="0.3",
+                       label="CI of P95 open above: " + _open_note(0.95, conf))
+            ax.set_xlim(x_lim)
         ax.axvline(_nan(p95["estimate"]), color="k", lw=1.5,
                    label=f"P95 = {_nan(p95['estimate']):.3f}")
-    _mark_thresholds(ax, thresholds)
     ax.set_xlabel("DAF = max contact force / static wheel load [-]")
     ax.set_ylabel("number of samples [-]")
     ax.set_title(f"DAF distribution ({daf.size} samples)")
-    ax.legend()
+    long = any(len(t) > 40 for t in ax.get_legend_handles_labels()[1])
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14),
+              ncol=1 if long else 3, frameon=False)
     return fig
 
 
 def _vs_speed(daf, speed_kmh, summary, thresholds):
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    conf = float(summary.get("confidence", 0.95))
+    fig, ax = plt.subplots(figsize=(7, 4.8))
     ax.scatter(speed_kmh, daf, s=8, alpha=0.5, color="tab:blue", label="samples")
+    for i, t in enumerate(thresholds):
+        ax.axhline(t, color="tab:red", ls="--", lw=1.0, label="thresholds" if i == 0 else None)
     bands = [b for b in summary.get("by_speed_band", []) if b["n"] > 0]
+    handles = []
     if bands:
         mid = np.array([0.5 * (b["lo_kmh"] + b["hi_kmh"]) for b in bands])
         est = np.array([_nan(b["percentiles"]["P95"]["estimate"]) for b in bands])
         lo = np.array([_nan(b["percentiles"]["P95"]["lo"]) for b in bands])
         hi = np.array([_nan(b["percentiles"]["P95"]["hi"]) for b in bands])
-        # An undefined bound (too few samples in the band) is drawn as no bar.
-        err = np.vstack([np.nan_to_num(est - lo, nan=0.0), np.nan_to_num(hi - est, nan=0.0)])
         half_width = np.array([0.5 * (b["hi_kmh"] - b["lo_kmh"]) for b in bands])
-        ax.errorbar(mid, est, xerr=half_width, yerr=err, fmt="s", color="k", capsize=3,
-                    label="P95 per speed band (CI)")
         for b in bands:
             ax.axvline(b["lo_kmh"], color="0.85", lw=0.8, zorder=0)
-    for i, t in enumerate(thresholds):
-        ax.axhline(t, color="tab:red", ls="--", lw=1.0, label="thresholds" if i == 0 else None)
+        finite = np.concatenate([daf, est, lo[np.isfinite(lo)], hi[np.isfinite(hi)]])
+        y0, y1 = float(finite.min()), float(finite.max())
+        pad = 0.08 * (y1 - y0 if y1 > y0 else 1.0)
+        bottom, top = y0 - pad, y1 + pad
+        ax.set_ylim(bottom, top)
+        # A bound that does not exist (too few samples in the band) is not a tight one:
+        # the bar runs dashed to the edge of the axes with an arrow, the marker is hollow.
+        open_hi, open_lo = ~np.isfinite(hi), ~np.isfinite(lo)
+        closed = ~(open_hi | open_lo)
+        err = np.vstack([np.where(open_lo, 0.0, est - lo), np.where(open_hi, 0.0, hi - est)])
+        ax.errorbar(mid, est, xerr=half_width, yerr=err, fmt="none", ecolor="k", capsize=3)
+        ax.plot(mid[closed], est[closed], "s", color="k", ms=7)
+        ax.plot(mid[~closed], est[~closed], "s", mfc="white", mec="k", mew=1.5, ms=7)
+        if open_hi.any():
+            ax.vlines(mid[open_hi], est[open_hi], top, colors="k", linestyles="--", lw=1.2)
+            ax.plot(mid[open_hi], np.full(open_hi.sum(), top), "^", color="k", ms=7,
+                    clip_on=False)
+        if open_lo.any():
+            ax.vlines(mid[open_lo], bottom, est[open_lo], colors="k", linestyles="--", lw=1.2)
+            ax.plot(mid[open_lo], np.full(open_lo.sum(), bottom), "v", color="k", ms=7,
+                    clip_on=False)
+        handles.append(Line2D([], [], color="k", marker="s", ms=7,
+                              label=f"P95 per speed band ({100 * conf:g} % CI)"))
+        if (~closed).any():
+            handles.append(Line2D([], [], color="k", ls="--", marker="^", mfc="white", ms=7,
+                                  label="P95, CI open-ended: " + _open_note(0.95, conf)))
+    h, _ = ax.get_legend_handles_labels()
     ax.set_xlabel("speed [km/h]")
-    ax.set_ylabel("DAF [-]")
+    ax.set_ylabel("DAF = max contact force / static wheel load [-]")
     ax.set_title("DAF against speed")
-    ax.legend()
+    ax.legend(handles=h + handles, fontsize=8, loc="upper center",
+              bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False)
     return fig
 
 
@@ -152,25 +202,44 @@ def _exceedance(daf, summary, thresholds):
 def _convergence(daf, summary):
     conf = float(summary.get("confidence", 0.95))
     run = running_quantile(daf, 0.95, conf)
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    ax.fill_between(run["n"], run["lo"], run["hi"], color="tab:blue", alpha=0.2,
+    n_min = quantile_ci_min_samples(0.95, conf)
+    n, est, lo, hi = run["n"], run["estimate"], run["lo"], run["hi"]
+    fig, ax = plt.subplots(figsize=(7, 4.8))
+    # Linear sample axis: the later samples, where the estimate settles, get the room.
+    closed = np.isfinite(lo) & np.isfinite(hi)
+    ax.fill_between(n, lo, hi, where=closed, color="tab:blue", alpha=0.25, lw=0,
                     label=f"{100 * conf:g} % CI (order statistics)")
-    ax.plot(run["n"], run["estimate"], "o-", ms=3, color="tab:blue", label="P95 estimate")
-    # Below n = log(alpha/2) / log(0.95) (72 at 95 %) no order statistic can serve as the
-    # upper bound; the bounds are also drawn as lines so the lower one shows there alone.
-    ax.plot(run["n"], run["lo"], lw=0.8, color="tab:blue", alpha=0.6)
-    ax.plot(run["n"], run["hi"], lw=0.8, color="tab:blue", alpha=0.6)
-    final, lo, hi = run["estimate"][-1], run["lo"][-1], run["hi"][-1]
+    ax.plot(n, est, "o-", ms=3, color="tab:blue", label="P95 estimate")
+    ax.plot(n, lo, lw=0.8, color="tab:blue")
+    ax.plot(n, hi, lw=0.8, color="tab:blue")
+    finite = np.concatenate([est, lo[np.isfinite(lo)], hi[np.isfinite(hi)]])
+    y0, y1 = float(finite.min()), float(finite.max())
+    pad = 0.08 * (y1 - y0 if y1 > y0 else 1.0)
+    ax.set_ylim(y0 - pad, y1 + pad)
+    if (~closed).any():
+        # Below n_min no order statistic can be the upper bound: the band is open above,
+        # drawn hatched from the lower bound to the top of the axes.
+        top = np.full(n.shape, y1 + pad)
+        base = np.where(np.isfinite(lo), lo, y0 - pad)
+        ax.fill_between(n, base, top, where=~closed, facecolor="none", edgecolor="tab:blue",
+                        hatch="//", lw=0, alpha=0.6,
+                        label="CI open above: " + _open_note(0.95, conf))
+        if n[-1] >= n_min:
+            ax.axvline(n_min, color="0.5", lw=0.8, ls="--")
+            ax.annotate(f"n = {n_min}", (n_min, y0 - pad), xytext=(3, 3),
+                        textcoords="offset points", fontsize=8, color="0.4")
+    final, f_lo, f_hi = est[-1], lo[-1], hi[-1]
     ax.axhline(final, color="k", lw=0.8, ls=":", label=f"final P95 = {final:.3f}")
-    ax.set_xscale("log")
+    ax.set_xlim(0, n[-1] * 1.02)
     ax.set_xlabel("number of samples [-]")
     ax.set_ylabel("P95 of DAF [-]")
-    if np.isfinite(lo) and np.isfinite(hi):
-        ax.set_title(f"Running P95: final CI [{lo:.3f}, {hi:.3f}] "
-                     f"(half-width {0.5 * (hi - lo):.3f})")
+    if np.isfinite(f_lo) and np.isfinite(f_hi):
+        ax.set_title(f"Running P95: final CI [{f_lo:.3f}, {f_hi:.3f}] "
+                     f"(half-width {0.5 * (f_hi - f_lo):.3f})")
     else:
         ax.set_title("Running P95: too few samples for a two-sided CI")
-    ax.legend()
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2,
+              frameon=False)
     return fig
 
 
@@ -228,45 +297,85 @@ def _fig6(series, speed_kmh: float, static_load: float):
     cases = sorted(series)
     ncol = 2 if len(cases) > 1 else 1
     nrow = (len(cases) + ncol - 1) // ncol
-    fig, axes = plt.subplots(nrow, ncol, figsize=(11, 2.4 * nrow + 0.8), sharex=True,
+    fig, axes = plt.subplots(nrow, ncol, figsize=(11, 2.6 * nrow + 1.0), sharex=True,
                              sharey=True, squeeze=False)
+    far = max(max(v) for _, _, v in series.values())
+    x_hi = far + 8.0  # near the voids: the front wheel's response
+    wheel_colours = ["tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown"]
+    n_wheels = 1
+    peaks = []
     for ax, case in zip(axes.flat, cases):
         x, f, voids = series[case]
-        ax.plot(x, f / 1e3, color="tab:blue", lw=1.0)
-        k = int(np.argmax(f))
-        ax.plot(x[k], f[k] / 1e3, "v", color="tab:red", ms=5)
-        ax.annotate(f"{f[k] / 1e3:.1f} kN", (x[k], f[k] / 1e3), textcoords="offset points",
-                    xytext=(6, -2), fontsize=8, color="tab:red")
+        f = np.asarray(f, dtype=float).reshape(len(x), -1)  # (n, n_wheels) [N]
+        n_wheels = f.shape[1]
+        for j in range(n_wheels - 1, -1, -1):  # front wheel drawn last, on top
+            ax.plot(x, f[:, j] / 1e3, color=wheel_colours[j % len(wheel_colours)],
+                    lw=1.2 if j == 0 else 0.8, alpha=1.0 if j == 0 else 0.8,
+                    label=_wheel_label(j))
+        # The DAF is the maximum over all wheels, so that is the peak marked.
+        k, j = np.unravel_index(int(np.argmax(f)), f.shape)
+        peak = f[k, j] / 1e3
+        ax.plot(x[k], peak, "v", color="tab:red", ms=6)
+        which = "" if n_wheels == 1 else f", {_wheel_label(j)}"
+        peaks.append((ax, float(x[k]), peak, f"max {peak:.1f} kN{which}"))
+        x_hi = max(x_hi, float(x[k]) + 3.0)
         for i, xv in enumerate(voids):
             ax.axvline(xv, color="0.4", ls=":", lw=1.0, label="hanging sleeper" if i == 0 else None)
         ax.axhline(static_load / 1e3, color="0.7", lw=0.8, label="static wheel load")
         ax.set_title(_case_label(case), fontsize=10)
         ax.grid(alpha=0.3)
-    far = max(max(v) for _, _, v in series.values())
-    axes.flat[0].set_xlim(-3.0, far + 8.0)  # near the voids: the front wheel's response
+    axes.flat[0].set_xlim(-3.0, x_hi)
+    for ax, xk, peak, text in peaks:  # the note beside the peak, on the side with room
+        right = xk > 0.5 * (x_hi - 3.0)
+        ax.annotate(text, (xk, peak), textcoords="offset points",
+                    xytext=(-6 if right else 6, -2), ha="right" if right else "left",
+                    fontsize=8, color="tab:red")
     for ax in axes.flat[len(cases):]:
         ax.set_visible(False)
     for ax in axes[-1]:
         ax.set_xlabel("front-wheel position x [m]")
     for ax in axes[:, 0]:
         ax.set_ylabel("contact force [kN]")
-    axes.flat[0].legend(fontsize=8, loc="lower left")
-    fig.suptitle(f"Front-wheel contact force near the hanging sleepers at {speed_kmh:g} km/h")
+    h, lab = axes.flat[0].get_legend_handles_labels()
+    order = sorted(range(len(h)), key=lambda i: (not lab[i].startswith("wheel"), lab[i]))
+    h = [h[i] for i in order]
+    h.append(Line2D([], [], color="tab:red", marker="v", ls="none",
+                    label="maximum over all wheels (the DAF's)" if n_wheels > 1
+                    else "maximum (front wheel only given)"))
+    fig.legend(handles=h, fontsize=8, loc="lower center", ncol=min(len(h), 4), frameon=False)
+    what = "Contact force of every wheel" if n_wheels > 1 else "Front-wheel contact force"
+    fig.suptitle(f"{what} near the hanging sleepers at {speed_kmh:g} km/h")
+    # Room below the panels for the figure's one legend.
+    fig.set_layout_engine("tight", rect=(0, 0.07 if nrow > 1 else 0.12, 1, 1))
     return fig
 
 
+def _wheel_label(j: int) -> str:
+    return "wheel 1 (front)" if j == 0 else f"wheel {j + 1}"
+
+
 def _fig7(cases, speeds_kmh, daf):
-    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.8))
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 5.4))
     cmap = plt.get_cmap("viridis")
+    # The cases are categories (void patterns), not points on a scale: markers per case,
+    # side by side for the speeds, and no line from one case to the next.
+    pos = np.arange(len(cases))
+    n_speeds = len(speeds_kmh)
+    width = 0.7
+    shift = (np.arange(n_speeds) - 0.5 * (n_speeds - 1)) * (width / max(n_speeds, 1))
     for i, v in enumerate(speeds_kmh):
-        a.plot(cases, daf[i], "o-", ms=3, lw=1.0,
-               color=cmap(i / max(1, len(speeds_kmh) - 1)), label=f"{v:g} km/h")
-    a.set_xticks(cases)
-    a.set_xlabel("case (case k >= 2: k - 1 supported sleepers between two voids)")
+        a.plot(pos + shift[i], daf[i], ls="none", marker="o", ms=5,
+               color=cmap(i / max(1, n_speeds - 1)), label=f"{v:g} km/h")
+    for p in pos[:-1]:
+        a.axvline(p + 0.5, color="0.85", lw=0.8, zorder=0)
+    a.set_xticks(pos, [str(c) for c in cases])
+    a.set_xlim(-0.5, len(cases) - 0.5)
+    a.set_xlabel("case (1: one void; k >= 2: k - 1 supported sleepers between two voids)")
     a.set_ylabel("DAF = max contact force / static wheel load [-]")
-    a.set_title("DAF per case, one line per speed")
-    a.legend(fontsize=7, ncol=2)
-    a.grid(alpha=0.3)
+    a.set_title("DAF per case, one marker per speed")
+    a.legend(fontsize=7, ncol=min(n_speeds, 6), loc="upper center",
+             bbox_to_anchor=(0.5, -0.14), frameon=False)
+    a.grid(alpha=0.3, axis="y")
     cmap = plt.get_cmap("tab10")
     for j, c in enumerate(cases):
         b.plot(speeds_kmh, daf[:, j], "o-", ms=3, lw=1.4 if c in (1, 2) else 1.0,
@@ -274,7 +383,8 @@ def _fig7(cases, speeds_kmh, daf):
     b.set_xlabel("speed [km/h]")
     b.set_ylabel("DAF [-]")
     b.set_title("DAF against speed, one line per case")
-    b.legend(fontsize=7, ncol=2)
+    b.legend(fontsize=7, ncol=min(len(cases), 5), loc="upper center",
+             bbox_to_anchor=(0.5, -0.14), frameon=False)
     b.grid(alpha=0.3)
     return fig
 
@@ -287,8 +397,9 @@ def write_sweep_plots(out_dir, cases, speeds_kmh, daf, series=None, figure_speed
     ----------
     cases : sequence of int, shape (n_cases,); speeds_kmh : sequence, shape (n_speeds,) [km/h]
     daf : array_like, shape (n_speeds, n_cases) [-], NaN where an instance diverged
-    series : dict case -> (x [m] (n,), contact force [N] (n,), void positions [m]), the
-        front wheel at ``figure_speed_kmh``; Fig. 6 is drawn only when given and non-empty
+    series : dict case -> (front-wheel x [m] (n,), contact force [N] (n, n_wheels) or the
+        front wheel's alone (n,), void positions [m]) at ``figure_speed_kmh``; Fig. 6 is
+        drawn only when given and non-empty, and marks the maximum over the wheels given
     static_load : static wheel load [N], marked in Fig. 6
 
     Returns the written files (Fig. 6 first when drawn).
