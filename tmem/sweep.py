@@ -252,13 +252,13 @@ def daf_table(rows: Sequence[SweepRow]) -> tuple[list[int], list[float], np.ndar
 
 
 def figure_series(points: Sequence[SweepPoint], results: Sequence[RunResult]) -> dict:
-    """case -> (front-wheel x [m] (n,), its contact force [N] (n,), void positions x [m])
-    for the recorded (Fig. 6) points."""
+    """case -> (front-wheel x [m] (n,), contact force of every wheel [N] (n, n_wheels), void
+    positions x [m]) for the recorded (Fig. 6) points."""
     out = {}
     for p, r in zip(points, results):
         if p.recorded and not r.diverged:
             ls = p.scenario.track.sleeper_spacing
-            out[p.case] = (r.position, r.contact_force[:, 0],
+            out[p.case] = (r.position, r.contact_force,
                            [v.sleeper * ls for v in p.scenario.voids])
     return out
 
