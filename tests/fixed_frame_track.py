@@ -8,7 +8,7 @@ different method. Nothing here comes from tmem's discretisation or integrators:
   Sleepers never move through the mesh; the *wheel* does: it runs at speed ``V`` through the
   elements, ``x_w(t) = x_start + V t``.
 * **Element.** Stiffness: the exact static Timoshenko element (Przemieniecki;
-  ``tmem.exact_static.timoshenko_beam_stiffness``). Shape functions: built here numerically
+  ``tmem.analytic.exact_static.timoshenko_beam_stiffness``). Shape functions: built here numerically
   from the exact homogeneous static solution (shear force ``kappa_GA (y' - psi)`` constant,
   ``EI psi'' + kappa_GA (y' - psi) = 0``: ``psi`` quadratic, ``y`` cubic), one unit nodal
   value at a time. Consistent mass ``int rho_A Ny Ny^T + rho_I Npsi Npsi^T`` by 8-point Gauss.
@@ -53,7 +53,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.linalg import lapack
 
-from tmem.exact_static import timoshenko_beam_stiffness
+from tmem.analytic.exact_static import timoshenko_beam_stiffness
 from tmem.model import Scenario
 
 __all__ = ["FixedFrameResult", "FixedFrameTrack", "build_track", "clamped_compliance",

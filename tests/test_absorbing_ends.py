@@ -39,7 +39,7 @@ from tmem.model import Rail
 from tmem.scenario import load_scenario, scenario_from_dict
 from tmem.simulate import run, run_batch
 from tmem.verify import TABLE3_RAIL
-from tmem.winkler import critical_speed, steady_state_deflection
+from tmem.analytic.winkler import critical_speed, steady_state_deflection
 
 ROOT = Path(__file__).resolve().parent.parent
 SHENG = ROOT / "scenarios" / "sheng_4_1.toml"

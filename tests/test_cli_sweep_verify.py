@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 
 import tmem.verify as verify
 from tmem.cli import app
-from tmem.sweep import CSV_COLUMNS, GridError, parse_cases, parse_speeds
+from tmem.paper_cases import CSV_COLUMNS, GridError, parse_cases, parse_speeds
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 CASE1 = REPO_ROOT / "scenarios" / "paper_4_2_case1.toml"

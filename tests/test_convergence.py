@@ -33,7 +33,6 @@ from functools import cache
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "paper_4_2_case1.toml"
 SHORT = dict(run_in_m=10.0, start_m=-3.0, passage_m=24.0, length_ahead_m=8.0,

@@ -1,4 +1,4 @@
-"""Checks of the independent static reference solution (tests/independent_static.py) that
+"""Checks of the independent static reference solution (tmem.analytic.exact_static) that
 other tests use to verify the moving-element solver at rest (ladder rung 2)."""
 
 from __future__ import annotations
@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from independent_static import static_solution, timoshenko_beam_stiffness
+from tmem.analytic.exact_static import static_solution, timoshenko_beam_stiffness
 from tmem.model import Rail, Track
-from tmem.winkler import steady_state_deflection
+from tmem.analytic.winkler import steady_state_deflection
 
 E_STEEL, RHO_STEEL = 2.1e11, 7850.0
 RHO_A, EI = 60.64, 6.7557e6
@@ -134,7 +134,7 @@ def test_midspan_load_deflects_more_than_over_sleeper():
 
 def test_dense_support_tends_to_winkler():
     """Sleepers at spacing L_s with series support stiffness k_f L_s tend to the continuous
-    Winkler foundation k_f (tmem.winkler, static). At L_s = 0.6 m the deflection under the
+    Winkler foundation k_f (tmem.analytic.winkler, static). At L_s = 0.6 m the deflection under the
     load is within a few % (about -4 % over a sleeper, +6 % at mid-span), and the error
     falls like L_s^2 (second order)."""
     k_f = 2.0e8

@@ -7,7 +7,7 @@ rho_A 60.64 kg/m, EI 6.7557e6 N m^2, kappa 0.4, G A and rho I from E 2.1e11 Pa, 
 rho 7850 kg/m^3) on a continuous foundation k_f = 2e8 N/m^2 with 5 % of critical damping,
 c_f = 0.05 * 2 sqrt(k_f rho_A) = 1.10e4 N s/m^2. The moving-frame run starts from the static
 state and settles to the steady state, which is compared with
-``tmem.winkler.steady_state_deflection`` (Fourier integral, itself verified in
+``tmem.analytic.winkler.steady_state_deflection`` (Fourier integral, itself verified in
 ``test_winkler_analytic.py``) at 0.3, 0.6 and 0.9 times the critical speed
 ``critical_speed(rail, k_f)`` = 1049.5 m/s.
 
@@ -39,7 +39,7 @@ import tmem.simulate as simulate
 from tmem.instance import build_instance
 from tmem.scenario import scenario_from_dict
 from tmem.verify import TABLE3_RAIL
-from tmem.winkler import critical_speed, steady_state_deflection
+from tmem.analytic.winkler import critical_speed, steady_state_deflection
 
 RAIL = TABLE3_RAIL
 K_F = 2.0e8  # [N/m^2]

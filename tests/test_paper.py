@@ -1,7 +1,7 @@
 """Rung 4 of the verification ladder (docs/model.md, "Verification ladder"): the source
 paper's section 4.2 statements, reproduced with scenarios/paper_4_2_case1.toml as it stands (Table 2 read as-is
 on one rail, weightless track, 0.25 m elements, dt 2e-5 s) and the case numbering of
-tmem.sweep.case_voids (case 1: one hanging sleeper at sleeper 0; case k >= 2: hanging
+tmem.paper_cases.case_voids (case 1: one hanging sleeper at sleeper 0; case k >= 2: hanging
 sleepers 0 and k, k - 1 supported between them).
 
 The maximum contact force of a case is the largest over the four wheels and every step of
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from tmem.scenario import bundled_path
-from tmem.sweep import build_grid, run_sweep
+from tmem.paper_cases import build_grid, run_sweep
 from tmem.verify import PAPER_CASE4_PEAK_N, paper_forces
 
 SPEEDS = (240.0, 320.0, 360.0)  # [km/h]

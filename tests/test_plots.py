@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from matplotlib.collections import LineCollection, PolyCollection
 
-from tmem import plots
+from tmem.io import plots
 from tmem import stats as st
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

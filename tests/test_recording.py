@@ -18,7 +18,7 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
-from tmem import recording as rec_mod
+from tmem.io import recording as rec_mod
 from tmem.cli import app
 from tmem.scenario import load_scenario
 
@@ -46,20 +46,11 @@ def _rerun_enabled():
 def case1(tmp_path_factory, _rerun_enabled):
     """The coarse case 1 simulated once with frames at the recording's default 3-D
     decimation (as the CLI runs it), and its recording (default options)."""
-    from tmem.simulate import run
+    from tmem.simulate import n_recorded, run
 
     model, _ = load_scenario(CASE1, COARSE)
-    result = run(model, frame_every=rec_mod.frame_every_for(model))
+    result = run(model, frame_every=rec_mod.frame_every_for(n_recorded(model)))
     path = tmp_path_factory.mktemp("rec") / "case1.rrd"
-    rec_mod.write_recording(result, path)
-    return result, path
-
-
-@pytest.fixture(scope="module")
-def case1_no_frames(case1, tmp_path_factory):
-    """The same result without frames, and its recording (the fallback drawing)."""
-    result = dataclasses.replace(case1[0], frames=None)
-    path = tmp_path_factory.mktemp("rec") / "case1_no_frames.rrd"
     rec_mod.write_recording(result, path)
     return result, path
 
@@ -256,34 +247,15 @@ def test_bodies_move_with_the_recorded_upper_dofs(case1):
         "car body", "front bogie", "rear bogie"]
 
 
-def test_without_frames_falls_back_to_a_fitted_rail_and_sleepers_at_rest(case1_no_frames):
-    """A result without frames: the rail is the fitted line (said in its label), supported
-    sleepers are static at rest and apart from the void sleeper, which moves with its
-    recorded displacement, coloured 'hanging' throughout; the ballast under it is marked."""
-    result, path = case1_no_frames
-    ls = result.scenario.track.sleeper_spacing
-    assert "fitted" in _static(path, "/world/rail", "LineStrips3D:labels")[0]
-    assert "no frames" in _static(path, "/about", "TextDocument:text")[0]
-    supported = np.array(_static(path, "/world/sleepers", "Boxes3D:centers"))
-    assert not np.any(np.isclose(supported[:, 0], 0.0, atol=1e-4))
-    assert np.any(np.isclose(supported[:, 0], ls, atol=1e-4))
-    assert np.any(np.isclose(supported[:, 0], -ls, atol=1e-4))
-    assert all(ch.is_static for ch in _chunks(path, "/world/sleepers"))
-    _, _, centers = _temporal(path, "/world/void_sleepers", "Boxes3D:centers")
-    _, _, colors = _temporal(path, "/world/void_sleepers", "Boxes3D:colors")
-    _, _, labels = _temporal(path, "/world/void_sleepers", "Boxes3D:labels")
-    centers = np.array(centers)  # (frames, 1, 3)
-    assert centers.shape[1:] == (1, 3) and np.allclose(centers[:, 0, 0], 0.0, atol=1e-6)
-    assert np.ptp(centers[:, 0, 2]) > 0  # it moves (drawn displacement)
-    hanging = rec_mod._pack_rgba(rec_mod.SUPPORT_COLORS["hanging"])
-    assert {c for row in colors for c in row} == {hanging}
-    assert {lab for row in labels for lab in row} == {"sleeper 0: hanging"}
-    ballast_x = np.array(_static(path, "/world/ballast", "Boxes3D:centers"))[:, 0]
-    ballast_labels = _static(path, "/world/ballast", "Boxes3D:labels")
-    void_label = [lab for x, lab in zip(ballast_x, ballast_labels) if abs(x) < 1e-4]
-    assert void_label and void_label[0].startswith("void under sleeper 0")
-    _, _, body = _series(path, "/series/body_bounce_m")
-    assert np.array_equal(body, result.vehicle_upper[:, 0::2])  # the series need no frames
+def test_a_result_without_frames_is_refused(case1, tmp_path):
+    """The recording draws the engine's frames and computes no mechanics of its own: a
+    result with recorded rows but no frames is refused with a message that says how to run
+    it, and nothing is written."""
+    result = dataclasses.replace(case1[0], frames=None)
+    path = tmp_path / "no_frames.rrd"
+    with pytest.raises(ValueError, match="frame_every"):
+        rec_mod.write_recording(result, path)
+    assert not path.exists() and not list(tmp_path.iterdir())
 
 
 def test_static_parts_are_static(case1):
@@ -307,17 +279,6 @@ def test_static_parts_are_static(case1):
         assert temporal and len(static) == 1 and static[0].num_rows == 1, entity
         assert moving not in static[0].to_record_batch().schema.names, entity
         assert all(set(ch.timeline_names) == {"time", "position_mm"} for ch in temporal), entity
-
-
-def test_drawn_rail_passes_through_the_deflection_under_each_wheel(case1):
-    """The 3-D rail line is fitted to the recorded rail deflection: exact under every
-    wheel, back to the far field far from the train."""
-    result, _ = case1
-    offs = np.array([0.0, 2.5, 18.0, 20.5])
-    y = rec_mod.rail_line(result, -offs)
-    assert np.allclose(y, result.rail_deflection, rtol=1e-10, atol=1e-15)
-    far = rec_mod.rail_line(result, np.array([15.0, -35.5]))
-    assert np.max(np.abs(far)) < 1e-3 * np.max(result.rail_deflection)
 
 
 def test_support_state_gap_closed_when_compression_exceeds_the_gap(case1):

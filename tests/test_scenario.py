@@ -430,7 +430,7 @@ def test_winkler_critical_speed_without_damping():
     error names the speed key and gives the critical speed; below it, or damped, is fine.
     (A soft foundation under a flexible rail: its critical speed, about 200 m/s, lies inside
     the accepted speeds.)"""
-    from tmem.winkler import critical_speed
+    from tmem.analytic.winkler import critical_speed
 
     soft = ["track.winkler_stiffness_N_m2=2e6", "track.rail.EI_Nm2=1e6"]
     sc, _ = load_scenario(WINKLER, soft)

@@ -26,7 +26,7 @@ import pytest
 
 from fixed_frame_track import (build_track, clamped_compliance, element_shape, run_fixed_frame,
                                static_deflection)
-from tmem.exact_static import static_solution, timoshenko_beam_stiffness
+from tmem.analytic.exact_static import static_solution, timoshenko_beam_stiffness
 from tmem.scenario import load_scenario
 from tmem.verify import bay_to_bay
 
@@ -98,7 +98,7 @@ def test_fixed_frame_element_is_the_exact_static_element(sheng):
 def test_fixed_frame_statics_are_exact_with_the_in_element_compliance(sheng, n_per_bay):
     """A static load anywhere inside an element: interpolated deflection plus the clamped
     element's local compliance g(xi) equals the exact discretely supported solution
-    (tmem.exact_static, a node at the load) to 1e-12; without g the rail is too stiff by
+    (tmem.analytic.exact_static, a node at the load) to 1e-12; without g the rail is too stiff by
     more than 0.5 % (0.6-3 %: the shear kink the cubic shape functions miss; docs/model.md,
     "Point forces inside elements"). Nodes (0, 0.3 m on the coarser meshes) are exact either way."""
     trk = build_track(sheng, n_per_bay, -36.0, 36.0)

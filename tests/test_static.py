@@ -4,7 +4,7 @@ quasi-static response.
 A 100 kN point load (vehicle kind ``"load"``, at r = 0) rests over a sleeper or at mid-span on
 the Table 3 ballasted track and on the Table 1 sleeper-on-spring track (weightless tracks:
 ``self_weight = false``). tmem's static start (``build_instance(sc).u0``, ``.ys0``, ``.yb0``)
-is compared with ``tests/independent_static.static_solution``, which builds a 121-sleeper
+is compared with ``tmem.analytic.exact_static.static_solution``, which builds a 121-sleeper
 rail (free ends 36 m from the load) from *exact* Timoshenko elements with nodes at the
 sleepers and the load, so its nodal solution is exact for the discretely supported rail.
 
@@ -24,7 +24,7 @@ import functools
 import numpy as np
 import pytest
 
-from independent_static import static_solution, timoshenko_beam_stiffness
+from tmem.analytic.exact_static import static_solution, timoshenko_beam_stiffness
 from tmem.instance import build_instance, pad_shape
 from tmem.scenario import scenario_from_dict
 from tmem.simulate import run_batch

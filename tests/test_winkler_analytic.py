@@ -1,6 +1,6 @@
 """Rung 1 of the verification ladder: Timoshenko rail on a damped Winkler foundation.
 
-Checks tmem.winkler against closed forms (Euler-Bernoulli static and moving-load
+Checks tmem.analytic.winkler against closed forms (Euler-Bernoulli static and moving-load
 solutions), an independent finite-difference solution of the static Timoshenko equations,
 the residue-theorem evaluation of the same Fourier integral, and physical facts (equilibrium,
 resonance at the critical speed, trailing wake with damping).
@@ -14,7 +14,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from tmem.model import Rail
-from tmem.winkler import (
+from tmem.analytic.winkler import (
     critical_speed,
     euler_critical_speed,
     receptance,

@@ -48,7 +48,7 @@ def estimate(sc: Scenario) -> Needs:
     dofs = 2.0 * nodes
     slots = span / sc.track.sleeper_spacing + 4.0 \
         if sc.track.has_sleepers else 0.0
-    lanes = 4  # tmem.engine.LANES: a single run fills one lane group
+    lanes = 4  # tmem.engine.layout.LANES: a single run fills one lane group
     engine = lanes * _pow2(rows) * channels * 8.0
     series = 3.0 * rows * channels * 8.0  # RunResult arrays and the Parquet table
     static = 2.0 * (dofs + 2.0 * slots) ** 2 * 8.0  # dense static system and its factor

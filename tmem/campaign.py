@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import io
 import json
 import os
 import uuid
@@ -31,11 +30,12 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from . import __version__
-from .outputs import json_ready
-from .ensemble import (RUN_IDENTITY, MonteCarloSpec, atomic_write_bytes, batch_ids,
+from .ensemble import (RUN_IDENTITY, MonteCarloSpec, batch_ids,
                        load_montecarlo, montecarlo_from_data, n_batches, run_metadata,
                        run_samples)
-from .outdir import OutDirError, check_out_dir, remove_outputs
+from .io.files import atomic_write_bytes, json_ready, replace_atomically
+from .io.outdir import OutDirError, check_out_dir, remove_outputs
+from .model import Scenario
 
 
 class CampaignError(Exception):
@@ -240,9 +240,7 @@ def batch_problem(path: Path, meta: dict, spec: MonteCarloSpec, k: int) -> str |
 
 
 def _write_parquet(path: Path, table: pa.Table) -> None:
-    buf = io.BytesIO()
-    pq.write_table(table, buf)
-    atomic_write_bytes(path, buf.getvalue())
+    replace_atomically(path, lambda p: pq.write_table(table, p))
 
 
 # run.json key -> what sets it on the command line
@@ -306,12 +304,12 @@ def prepare(path, overrides: Sequence[str], out: Path, resume: bool, overwrite: 
     return base, spec, resolved, meta
 
 
-def run(base: dict, spec: MonteCarloSpec, resolved: dict, meta: dict, out: Path,
+def run(base: Scenario, spec: MonteCarloSpec, resolved: dict, meta: dict, out: Path,
         progress: Callable[[int, int], None] | None = None, executor=None,
         report: Callable[[str], None] | None = None, overwrite: bool = False) -> None:
     """Run every batch not yet on disk. ``progress(samples_done, samples_total)``;
     ``report(message)`` hears of batch files found damaged or foreign (they are recomputed).
-    Call with ``out``'s lock held (tmem.outdir.OutDirLock); ``overwrite`` first removes the
+    Call with ``out``'s lock held (tmem.io.outdir.OutDirLock); ``overwrite`` first removes the
     outputs of a previous run."""
     out.mkdir(parents=True, exist_ok=True)
     if overwrite:
@@ -354,7 +352,7 @@ def run(base: dict, spec: MonteCarloSpec, resolved: dict, meta: dict, out: Path,
 def finalize(out: Path, spec: MonteCarloSpec, meta: dict) -> dict:
     """Merge the batch files into samples.parquet, compute the summary, write summary.json
     and the plots. Works on a partial run (covers the batches on disk)."""
-    from .plots import write_plots
+    from .io.plots import write_plots
     from .stats import summarize
 
     files = sorted((out / "batches").glob("batch_*.parquet"))
@@ -394,3 +392,46 @@ def finalize(out: Path, spec: MonteCarloSpec, meta: dict) -> dict:
     text = json.dumps(json_ready(summary), indent=2, allow_nan=False)
     atomic_write_bytes(out / "summary.json", text.encode())
     return summary
+
+
+# ------------------------------------------------------------------ recording the worst samples
+def worst_samples(samples_file: str | Path, n: int) -> list[int]:
+    """Ids of the ``n`` samples with the largest DAF (diverged samples excluded)."""
+    t = pq.read_table(samples_file, columns=["sample_id", "daf", "status"])
+    ids = np.asarray(t.column("sample_id").to_numpy())
+    daf = np.asarray(t.column("daf").to_numpy(zero_copy_only=False), dtype=float)
+    ok = (np.array(t.column("status").to_pylist()) == "ok") & np.isfinite(daf)
+    ids, daf = ids[ok], daf[ok]
+    order = np.lexsort((ids, -daf))  # largest DAF first, ties by id
+    return [int(i) for i in ids[order[:n]]]
+
+
+def record_worst_samples(out_dir: str | Path, base: Scenario, spec, path: str | Path, n: int = 3, *,
+                         every: int | None = None, spawn: bool = False) -> tuple[Path, list[int]]:
+    """Re-run the ``n`` most severe samples of the Monte Carlo run in ``out_dir`` (from its
+    samples.parquet) with recording and frames on (``every``: recorded rows per 3-D frame,
+    default one decimation for all that keeps each at most ``MAX_AUTO_FRAMES`` frames), and
+    write them with the DAF distribution of all samples to ``path``. A sample depends only
+    on the seed and its id, so the re-run is the sample of the table. Returns (path, sample
+    ids recorded, most severe first)."""
+    from .ensemble import draw_sample, sample_scenario
+    from .io.recording import EnsembleDAF, check_enabled, frame_every_for, write_recording
+    from .simulate import n_recorded, run_batch
+
+    out_dir = Path(out_dir)
+    samples_file = out_dir / "samples.parquet"
+    ids = worst_samples(samples_file, n)
+    check_enabled()
+    draws = [draw_sample(spec, i) for i in ids]
+    scenarios = [sample_scenario(base, d) for d in draws]
+    frame_every = max((frame_every_for(n_recorded(sc), every) for sc in scenarios),
+                      default=1)
+    results = run_batch(scenarios, record=True, frame_every=frame_every) if ids else []
+    t = pq.read_table(samples_file, columns=["sample_id", "daf", "speed_kmh"])
+    ens = EnsembleDAF(np.asarray(t.column("sample_id").to_numpy()),
+                      np.asarray(t.column("daf").to_numpy(zero_copy_only=False), dtype=float),
+                      np.asarray(t.column("speed_kmh").to_numpy(zero_copy_only=False), dtype=float),
+                      tuple(spec.thresholds))
+    write_recording(results, path, names=[f"sample_{i}" for i in ids], every=every, spawn=spawn,
+                    ensemble=ens)
+    return Path(path), ids

@@ -12,7 +12,7 @@ Exit codes (every command):
 * 130: interrupted (Ctrl-C); ``tmem montecarlo --resume`` completes the run.
 
 ``--out``: a missing or empty directory; a command's previous outputs are replaced only with
-``--overwrite``; other files are never touched (tmem.outdir). stdout carries results only;
+``--overwrite``; other files are never touched (tmem.io.outdir). stdout carries results only;
 messages go to stderr.
 """
 
@@ -89,7 +89,7 @@ def _fmt(value: float | None, spec: str = ".3f") -> str:
     return "n/a" if value is None else format(value, spec)
 
 
-# Rerun recording options (tmem.recording), shared by the commands that record.
+# Rerun recording options (tmem.io.recording), shared by the commands that record.
 RerunFile = Annotated[Optional[Path], typer.Option(
     "--rerun", help="Also write a Rerun recording (.rrd): time series and 3-D track geometry.")]
 RerunEvery = Annotated[Optional[int], typer.Option(
@@ -106,7 +106,7 @@ DryRun = Annotated[bool, typer.Option(
 
 
 def _check_out(out: Path, kind: str, overwrite: bool, resume: bool = False) -> None:
-    from .outdir import OutDirError, check_out_dir
+    from .io.outdir import OutDirError, check_out_dir
 
     try:
         check_out_dir(out, kind, overwrite=overwrite, resume=resume)
@@ -118,7 +118,7 @@ def _check_out(out: Path, kind: str, overwrite: bool, resume: bool = False) -> N
 def _locked(out: Path, kind: str | None = None):
     """Hold --out's lock while the block writes; ``kind``: remove its previous outputs
     first (--overwrite)."""
-    from .outdir import OutDirError, OutDirLock, remove_outputs
+    from .io.outdir import OutDirError, OutDirLock, remove_outputs
 
     try:
         lock = OutDirLock(out).__enter__()
@@ -146,7 +146,7 @@ def _check_rerun(path: Path | None) -> None:
     """Refuse a recording that could not be written, before any simulation (exit 2)."""
     if path is None:
         return
-    from .recording import RecordingError, check_enabled
+    from .io.recording import RecordingError, check_enabled
 
     if path.suffix != ".rrd":
         typer.echo(f"error: --rerun: expected a .rrd file name, got {path}", err=True)
@@ -159,7 +159,7 @@ def _check_rerun(path: Path | None) -> None:
 
 
 def _recorded(path: Path, spawn: bool) -> None:
-    from .recording import spawn_note
+    from .io.recording import spawn_note
 
     typer.echo(f"recording          {path} ({path.stat().st_size / 1e6:.1f} MB)", err=True)
     note = spawn_note(spawn)
@@ -207,18 +207,19 @@ def run(
 
 def _run_and_write(model, resolved, out, json_out, rerun_file, rerun_every, spawn) -> dict:
     """Simulate, write the run's files (and the recording), print the summary."""
-    from .outputs import write_run
+    from .io.outputs import write_run
     from .simulate import run as simulate_run
 
     frame_every = 0  # a recording draws the engine's frames: one per 3-D frame
     if rerun_file is not None:
-        from .recording import frame_every_for
+        from .io.recording import frame_every_for
+        from .simulate import n_recorded
 
-        frame_every = frame_every_for(model, rerun_every)
+        frame_every = frame_every_for(n_recorded(model), rerun_every)
 
     def record(result) -> None:
         if rerun_file is not None:
-            from .recording import write_recording
+            from .io.recording import write_recording
 
             write_recording(result, rerun_file, every=rerun_every, spawn=spawn)
 
@@ -366,13 +367,13 @@ def _montecarlo(base, spec, resolved, meta, out, json_out, rerun_file, rerun_sam
                        f"complete the run with --resume --out {out}", err=True)
             raise typer.Exit(code=EXIT_INTERRUPTED) from None
         if rerun_file is not None and not interrupted and summary.get("n"):
-            from .recording import record_worst_samples
+            from .campaign import record_worst_samples
 
             typer.echo(f"recording the {rerun_samples} most severe sample(s) ...", err=True)
             _, recorded = record_worst_samples(out, base, spec, rerun_file, rerun_samples,
                                                every=rerun_every, spawn=spawn)
     if json_out:
-        from .outputs import json_ready
+        from .io.files import json_ready
 
         typer.echo(json.dumps(json_ready(summary), allow_nan=False))
     else:
@@ -450,7 +451,7 @@ def sweep(
     the DAF of every case against the speed, to a Rerun recording. Exits 3 if every
     instance diverged.
     """
-    from .sweep import GridError, build_grid, parse_cases, parse_speeds, run_sweep, write_outputs
+    from .paper_cases import GridError, build_grid, parse_cases, parse_speeds
 
     _check_rerun(rerun_file)
     try:
@@ -468,7 +469,7 @@ def sweep(
 
 def _sweep(out, grid_cases, speeds, points, rerun_file, rerun_every, spawn):
     """The body of ``tmem sweep`` once everything is validated and --out is locked."""
-    from .sweep import run_sweep, write_outputs
+    from .paper_cases import run_sweep, write_outputs
 
     typer.echo(f"sweep: {len(grid_cases)} cases x {len(speeds)} speeds = {len(points)} "
                "instances in one batch", err=True)
@@ -483,7 +484,7 @@ def _sweep(out, grid_cases, speeds, points, rerun_file, rerun_every, spawn):
         typer.echo(f"warning: {len(bad)} instance(s) diverged (NaN in sweep.csv): "
                    f"(case, km/h) {bad[:10]}", err=True)
     if rerun_file is not None:
-        from .recording import record_sweep
+        from .paper_cases import record_sweep
 
         typer.echo("recording the figure's cases ...", err=True)
         _, chosen = record_sweep(points, rows, rerun_file, every=rerun_every, spawn=spawn)
@@ -513,7 +514,7 @@ def _steps_progress_bar():
 def _print_sweep_table(rows) -> None:
     import numpy as np
 
-    from .sweep import daf_table
+    from .paper_cases import daf_table
 
     cases, speeds, daf = daf_table(rows)
     typer.echo("DAF = max contact force / static wheel load"

@@ -38,9 +38,7 @@ import copy
 import hashlib
 import json
 import math
-import os
-import re
-import tomllib
+import dataclasses
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -49,8 +47,9 @@ import numpy as np
 
 from . import __version__
 from .results import RunResult
-from .scenario import ScenarioError, _apply_override, _covers, _find_line, _key_lines, \
-    scenario_from_dict
+from .config import ScenarioError, file_failer, read_toml
+from .model import Scenario, Void
+from .scenario import scenario_from_dict
 
 __all__ = ["MonteCarloSpec", "load_montecarlo", "draw_sample", "run_samples", "SAMPLE_COLUMNS"]
 
@@ -255,9 +254,10 @@ def parse_spec(mc: Any, fail) -> MonteCarloSpec:
                           size, gap, loss)
 
 
-def load_montecarlo(path: str | Path, overrides=()) -> tuple[dict, MonteCarloSpec, dict]:
-    """Read a Monte Carlo scenario: returns the base scenario data (tables of the file,
-    without voids and speed), the spec, and the resolved description for outputs.
+def load_montecarlo(path: str | Path, overrides=()) -> tuple[Scenario, MonteCarloSpec, dict]:
+    """Read a Monte Carlo scenario: returns the validated base scenario (the file's tables at
+    the lowest speed the spec draws, without voids: :func:`sample_scenario` makes each sample
+    from it), the spec, and the resolved description for outputs.
 
     Checks up front that every sample will be a valid scenario: the base with the extreme
     speeds and voids on the first and last sleeper a sample can reach. Raises ScenarioError.
@@ -268,19 +268,13 @@ def load_montecarlo(path: str | Path, overrides=()) -> tuple[dict, MonteCarloSpe
 
 
 def montecarlo_from_data(data: dict, source: str, overrides=(), text: str = "",
-                         name: str | None = None) -> tuple[dict, MonteCarloSpec, dict]:
+                         name: str | None = None) -> tuple[Scenario, MonteCarloSpec, dict]:
     """:func:`load_montecarlo` of a scenario already read (``text``: its file, for line
     numbers; ``name``: the default name, else the file's stem)."""
     path = Path(source)
     data = copy.deepcopy(data)
-    overridden = [_apply_override(data, item) for item in overrides]
+    fail, _ = file_failer(data, source, text, overrides)
     given = copy.deepcopy(data)  # the input as validated: what run.json keeps for --resume
-    lines = _key_lines(text)
-
-    def fail(key: str, message: str) -> ScenarioError:
-        if any(_covers(o, key) for o in overridden):
-            return ScenarioError(key, message, "--set", None)
-        return ScenarioError(key, message, source, _find_line(lines, key))
 
     spec = parse_spec(data.pop("montecarlo", None), fail)
     data.pop("voids", None)
@@ -313,14 +307,15 @@ def montecarlo_from_data(data: dict, source: str, overrides=(), text: str = "",
                 if key.startswith("speed"):
                     raise fail("montecarlo.speed_kmh", f"speed {v:g} km/h: {exc.message}") from None
                 raise fail(key, exc.message) from None
-    _, resolved = scenario_from_dict(dict(copy.deepcopy(base), speed_kmh=speeds[0]), source)
+    scenario, resolved = scenario_from_dict(dict(copy.deepcopy(base), speed_kmh=speeds[0]),
+                                            source)
     resolved.pop("speed_kmh", None)
     resolved.pop("speed_mps", None)
     resolved.pop("voids", None)
     resolved["name"] = base.get("name") or name or path.stem
     resolved["montecarlo"] = _spec_dict(spec)
     resolved["input"] = given
-    return base, spec, resolved
+    return scenario, spec, resolved
 
 
 def _speed_range(d: Distribution) -> list[float]:
@@ -366,15 +361,16 @@ def draw_sample(spec: MonteCarloSpec, i: int) -> dict:
                 void_losses=losses, tensionless_ballast=tensionless)
 
 
-def sample_scenario(base: dict, s: dict):
-    data = copy.deepcopy(base)
-    data["speed_kmh"] = s["speed_kmh"]
-    data["voids"] = [dict(sleeper=k, loss=l, gap_m=g)
-                     for k, l, g in zip(s["void_sleepers"], s["void_losses"], s["void_gaps_m"])]
-    data.setdefault("track", {})["tensionless_ballast"] = s["tensionless_ballast"]
-    data["name"] = f"sample_{s['sample_id']}"
-    sc, _ = scenario_from_dict(data, "<montecarlo>")
-    return sc
+def sample_scenario(base: Scenario, s: dict) -> Scenario:
+    """The scenario of sample ``s`` (:func:`draw_sample`): the validated base with the
+    sample's speed, voids and ballast law. Every sample is valid: :func:`load_montecarlo`
+    checked the extremes of what the spec can draw."""
+    return dataclasses.replace(
+        base, name=f"sample_{s['sample_id']}", speed=s["speed_kmh"] / 3.6,
+        voids=tuple(Void(sleeper=int(k), loss=float(loss), gap=float(g))
+                    for k, loss, g in zip(s["void_sleepers"], s["void_losses"],
+                                          s["void_gaps_m"])),
+        track=dataclasses.replace(base.track, tensionless_ballast=bool(s["tensionless_ballast"])))
 
 
 SAMPLE_COLUMNS = ["sample_id", "speed_kmh", "n_voids", "void_sleepers", "void_gaps_m",
@@ -404,7 +400,7 @@ def _row(s: dict, r: RunResult) -> dict:
     return row
 
 
-def run_samples(base: dict, spec: MonteCarloSpec, ids, progress=None) -> list[dict]:
+def run_samples(base: Scenario, spec: MonteCarloSpec, ids, progress=None) -> list[dict]:
     """Simulate the samples ``ids`` as one Taichi batch; one result row per sample.
 
     A pure function of (base, spec, ids): this is the unit of work an executor runs.
@@ -414,6 +410,7 @@ def run_samples(base: dict, spec: MonteCarloSpec, ids, progress=None) -> list[di
 
     draws = [draw_sample(spec, int(i)) for i in ids]
     scs = [sample_scenario(base, s) for s in draws]
+
     def cb(done, total):
         progress(done / max(total, 1))
 
@@ -450,32 +447,3 @@ def run_id(meta: dict) -> str:
     """A digest of the run's identity: batch files carry it."""
     ident = {k: meta.get(k) for k in RUN_IDENTITY}
     return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
-
-
-def read_toml(path: Path) -> tuple[dict, str]:
-    """(data, text) of a TOML file; ScenarioError for a file that cannot be read (missing,
-    binary, not UTF-8) or is not TOML (with the line)."""
-    source = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        reason = getattr(exc, "strerror", None) or exc
-        raise ScenarioError("<file>", f"cannot read scenario file: {reason}", source) from None
-    try:
-        return tomllib.loads(text), text
-    except tomllib.TOMLDecodeError as exc:
-        match = re.search(r"line (\d+)", str(exc))
-        raise ScenarioError("<toml>", f"invalid TOML: {exc}", source,
-                            int(match.group(1)) if match else None) from None
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write to ``path.tmp-<pid>`` and rename: a reader never sees a half-written file, and
-    an interrupt leaves no temporary file."""
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()

@@ -63,6 +63,8 @@ class _Reference:
         K[v0:, v0:] = veh.K
         self.M0, self.C0, self.K0 = M.tocsr(), C.tocsr(), K.tocsr()
         self.J0 = (self.c["a0"] * self.M0 + self.c["a1"] * self.C0 + self.K0).tocsr()
+        j0 = self.J0.tocoo()
+        self.j0 = (j0.row, j0.col, j0.data)  # the Jacobian's constant part, as triplets
         self.sw = tr.self_weight
         self.f0 = np.zeros(N)
         if tr.kind != "winkler" and tr.self_weight:
@@ -163,9 +165,8 @@ class _Reference:
     def contact(self, x, s1):
         """Contact forces F_j and their tangents dF/d(delta) at the state x."""
         inst = self.inst
-        F, kc = np.zeros(self.nw), np.zeros(self.nw)
         if inst.vehicle.prescribed:
-            return inst.vehicle.static_loads.copy(), kc
+            return inst.vehicle.static_loads.copy(), np.zeros(self.nw)
         c = inst.scenario.contact
         xw = s1 - inst.vehicle.wheel_offsets
         delta = (x[self.iV + self.nq:] - (x[self.wdofs] + inst.y_far[0]) - inst.roughness(xw))
@@ -252,10 +253,14 @@ class _Reference:
             frozen[iV:] = True
         frozen[list(inst.mesh.fixed_dofs)] = True
         res[frozen] = 0.0
-        extra = sp.csr_matrix((np.concatenate([np.ravel(t) for t in vals]),
-                               (np.concatenate([np.ravel(t) for t in rows]),
-                                np.concatenate([np.ravel(t) for t in cols]))), shape=(N, N)) \
-            if rows else sp.csr_matrix((N, N))
-        keep = sp.diags((~frozen).astype(float))
-        jac = keep @ (self.J0 + extra) + sp.diags(frozen.astype(float))
+        # a0 M + a1 C + K plus the entries above, frozen rows replaced by identity rows: one
+        # sparse assembly from triplets (duplicates add up)
+        r = np.concatenate([self.j0[0]] + [np.ravel(t) for t in rows])
+        c = np.concatenate([self.j0[1]] + [np.ravel(t) for t in cols])
+        v = np.concatenate([self.j0[2]] + [np.ravel(t) for t in vals])
+        keep = ~frozen[r]
+        fr = np.flatnonzero(frozen)
+        jac = sp.csc_matrix((np.concatenate([v[keep], np.ones(len(fr))]),
+                             (np.concatenate([r[keep], fr]), np.concatenate([c[keep], fr]))),
+                            shape=(N, N))
         return res, jac, F

@@ -23,37 +23,18 @@ says exactly what was simulated.
 from __future__ import annotations
 
 import copy
-import difflib
-import math
 import re
-import tomllib
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from .config import (ScenarioError, any_value, covers, file_failer, non_negative,
+                     read_toml, type_name, unit_interval)
+from .config import Table as _BaseTable
 from .model import Contact, Irregularity, Numerics, Rail, Scenario, Track, Vehicle, Void
 
 __all__ = ["ScenarioError", "bundled_path", "load_scenario", "scenario_from_dict"]
 
-OVERRIDE_SOURCE = "--set"
-_REQUIRED = object()
-
-
-class ScenarioError(Exception):
-    """An invalid scenario. ``key`` is dotted (``track.rail.EI_Nm2``, ``voids[1].sleeper``),
-    ``file`` the scenario path (or ``"--set"`` for a command-line override) and ``line`` the
-    1-based line in that file, when it could be found."""
-
-    def __init__(self, key: str, message: str, file: str = "<dict>", line: int | None = None):
-        super().__init__(message)
-        self.key = key
-        self.message = message
-        self.file = file
-        self.line = line
-
-    def __str__(self) -> str:
-        where = self.file if self.line is None else f"{self.file}:{self.line}"
-        return f"{where}: {self.key}: {self.message}"
 
 
 # ---------------------------------------------------------------------------------------
@@ -231,22 +212,6 @@ RANGES: dict[str, tuple[float, float]] = {
 # Checks on single values
 
 
-def _positive(v: float) -> str | None:
-    return None if v > 0 else f"must be > 0, got {v:g}"
-
-
-def _non_negative(v: float) -> str | None:
-    return None if v >= 0 else f"must be >= 0, got {v:g}"
-
-
-def _unit_interval(v: float) -> str | None:
-    return None if 0.0 <= v <= 1.0 else f"must be in [0, 1], got {v:g}"
-
-
-def _any(v: float) -> str | None:
-    return None
-
-
 def _range_problem(key: str, value: float) -> str | None:
     bounds = RANGES.get(re.sub(r"\[\d+\]", "", key))
     if bounds is None or bounds[0] <= value <= bounds[1]:
@@ -254,121 +219,12 @@ def _range_problem(key: str, value: float) -> str | None:
     return f"must be in [{bounds[0]:g}, {bounds[1]:g}], got {value:g}"
 
 
-def _type_name(value: Any) -> str:
-    if isinstance(value, bool):
-        return "boolean"
-    if isinstance(value, str):
-        return "string"
-    if isinstance(value, int):
-        return "integer"
-    if isinstance(value, float):
-        return "float"
-    if isinstance(value, dict):
-        return "table"
-    if isinstance(value, list):
-        return "array"
-    return type(value).__name__
+class _Table(_BaseTable):
+    """A scenario table: :class:`tmem.config.Table` with the plausible ranges of
+    ``RANGES`` checked on every number and integer the file gives."""
 
-
-class _Table:
-    """Reads one TOML table: :meth:`known` rejects unknown keys, typed getters check and
-    record each value (``resolved``, defaults included), :meth:`finish` rejects the keys
-    that the chosen kind does not use."""
-
-    def __init__(self, data: Any, path: str, fail: Callable[[str, str], ScenarioError]):
-        self.path = path
-        self.fail = fail
-        if data is None:
-            data = {}
-        if not isinstance(data, dict):
-            raise fail(path, f"expected a table, got {_type_name(data)}")
-        self.data = data
-        self.read: set[str] = set()
-        self.resolved: dict[str, Any] = {}
-
-    def key(self, name: str) -> str:
-        return f"{self.path}.{name}" if self.path else name
-
-    def _get(self, name: str, default: Any) -> Any:
-        self.read.add(name)
-        if name in self.data:
-            return self.data[name]
-        if default is _REQUIRED:
-            raise self.fail(self.key(name), "required key is missing")
-        return default
-
-    def number(self, name: str, default: Any = _REQUIRED, check=_positive,
-               range_key: str | None = None) -> float:
-        value = self._get(name, default)
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(self.key(name), f"expected a number, got {_type_name(value)} {value!r}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise self.fail(self.key(name), f"must be finite, got {value}")
-        problem = check(value)
-        if problem:
-            raise self.fail(self.key(name), problem)
-        if name in self.data:  # derived defaults are checked through the keys they come from
-            problem = _range_problem(range_key or self.key(name), value)
-            if problem:
-                raise self.fail(self.key(name), problem)
-        self.resolved[name] = value
-        return value
-
-    def integer(self, name: str, default: Any = _REQUIRED, minimum: int | None = None) -> int:
-        value = self._get(name, default)
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.fail(self.key(name), f"expected an integer, got {_type_name(value)} {value!r}")
-        if minimum is not None and value < minimum:
-            raise self.fail(self.key(name), f"must be >= {minimum}, got {value}")
-        problem = _range_problem(self.key(name), value)
-        if problem:
-            raise self.fail(self.key(name), problem)
-        self.resolved[name] = value
-        return value
-
-    def boolean(self, name: str, default: Any = _REQUIRED) -> bool:
-        value = self._get(name, default)
-        if not isinstance(value, bool):
-            raise self.fail(self.key(name), f"expected a boolean (true/false), got {_type_name(value)} {value!r}")
-        self.resolved[name] = value
-        return value
-
-    def string(self, name: str, default: Any = _REQUIRED) -> str:
-        value = self._get(name, default)
-        if not isinstance(value, str):
-            raise self.fail(self.key(name), f"expected a string, got {_type_name(value)} {value!r}")
-        self.resolved[name] = value
-        return value
-
-    def choice(self, name: str, options: Sequence[str], default: Any = _REQUIRED) -> str:
-        value = self.string(name, default)
-        if value not in options:
-            listed = ", ".join(f'"{o}"' for o in options)
-            raise self.fail(self.key(name), f'must be one of {listed}, got "{value}"' + _suggest(value, options))
-        return value
-
-    def known(self, all_keys: Sequence[str]) -> None:
-        """Fail on the first unknown key (before reading, so that a misspelt key is
-        reported as such rather than as its correct spelling missing)."""
-        for name in self.data:
-            if name not in all_keys:
-                raise self.fail(self.key(name), "unknown key" + _suggest(name, all_keys, self.path))
-
-    def finish(self, unused_by: str) -> None:
-        """Fail on the first key (in file order) that was not read: after :meth:`known`, a
-        key of the schema that the chosen kind does not use (``unused_by`` names the kind)."""
-        for name in self.data:
-            if name not in self.read:
-                raise self.fail(self.key(name), f"not used by {unused_by}")
-
-
-def _suggest(name: str, options: Sequence[str], path: str = "") -> str:
-    match = difflib.get_close_matches(name, list(options), n=1, cutoff=0.6)
-    if not match:
-        return ""
-    full = f"{path}.{match[0]}" if path else match[0]
-    return f" (did you mean {full}?)"
+    def range_problem(self, key: str, value: float) -> str | None:
+        return _range_problem(key, value)
 
 
 # ---------------------------------------------------------------------------------------
@@ -411,9 +267,9 @@ def _read_track(table: _Table) -> tuple[Track, dict]:
     values: dict[str, float] = {}
     for name in _TRACK_KEYS_BY_KIND[kind]:
         if name == "winkler_damping_Ns_m2":
-            values[name] = table.number(name, 0.0, _non_negative)
+            values[name] = table.number(name, 0.0, non_negative)
         elif name == "ballast_shear_stiffness_N_m" or "damping" in name:  # may be zero
-            values[name] = table.number(name, check=_non_negative)
+            values[name] = table.number(name, check=non_negative)
         else:
             values[name] = table.number(name)
     tensionless = False
@@ -460,17 +316,17 @@ def _read_vehicle(table: _Table) -> tuple[Vehicle, dict]:
                 # The vehicle module applies the "half" reading (tmem.model.Vehicle docstring).
                 fields["mass_reading"] = table.choice(name, _MASS_READINGS, "as_is")
             elif "damping" in name:
-                fields[_VEHICLE_FIELDS[name]] = table.number(name, check=_non_negative)
+                fields[_VEHICLE_FIELDS[name]] = table.number(name, check=non_negative)
             else:
                 fields[_VEHICLE_FIELDS[name]] = table.number(name)
         unused_by = 'vehicle kind "ten_dof"'
     elif kind == "wheel":
         fields["m_w"] = table.number("wheelset_mass_kg")
         fields["static_load"] = table.number("static_load_N")
-        fields["sprung_mass"] = table.number("sprung_mass_kg", 0.0, _non_negative)
+        fields["sprung_mass"] = table.number("sprung_mass_kg", 0.0, non_negative)
         if fields["sprung_mass"] > 0:
             fields["k_p"] = table.number("primary_stiffness_N_m")
-            fields["c_p"] = table.number("primary_damping_Ns_m", check=_non_negative)
+            fields["c_p"] = table.number("primary_damping_Ns_m", check=non_negative)
             unused_by = 'vehicle kind "wheel"'
         else:
             unused_by = 'vehicle kind "wheel" without a sprung mass (sprung_mass_kg = 0)'
@@ -504,7 +360,7 @@ def _read_voids(data: Any, fail) -> tuple[tuple[Void, ...], list[dict]]:
     if data is None:
         return (), []
     if not isinstance(data, list):
-        raise fail("voids", f"expected an array of tables ([[voids]]), got {_type_name(data)}")
+        raise fail("voids", f"expected an array of tables ([[voids]]), got {type_name(data)}")
     voids: list[Void] = []
     resolved: list[dict] = []
     seen: dict[int, int] = {}
@@ -512,8 +368,8 @@ def _read_voids(data: Any, fail) -> tuple[tuple[Void, ...], list[dict]]:
         table = _Table(entry, f"voids[{k}]", fail)
         table.known(_VOID_KEYS)
         sleeper = table.integer("sleeper")
-        loss = table.number("loss", 1.0, _unit_interval)
-        gap = table.number("gap_m", 0.0, _non_negative)
+        loss = table.number("loss", 1.0, unit_interval)
+        gap = table.number("gap_m", 0.0, non_negative)
         if sleeper in seen:
             raise fail(table.key("sleeper"), f"sleeper {sleeper} already has a void (voids[{seen[sleeper]}])")
         seen[sleeper] = k
@@ -529,11 +385,11 @@ def _read_numerics(table: _Table) -> tuple[Numerics, dict]:
         if name == "record_every":
             fields[field_name] = table.integer(name, default, minimum=1)
         elif name == "run_in_m":
-            fields[field_name] = table.number(name, default, _non_negative)
+            fields[field_name] = table.number(name, default, non_negative)
         elif name == "start_m":
-            fields[field_name] = table.number(name, default, _any)
+            fields[field_name] = table.number(name, default, any_value)
         elif name in ("absorbing_length_m", "absorbing_rate_per_s"):
-            fields[field_name] = table.number(name, default, _non_negative)
+            fields[field_name] = table.number(name, default, non_negative)
         else:
             fields[field_name] = table.number(name, default)
     return Numerics(**fields), dict(table.resolved)
@@ -556,7 +412,7 @@ def _written(data: dict, fail, *keys: str) -> str:
     gives, else the first: an error about several keys names one the user wrote."""
     overridden = getattr(fail, "overridden", ())
     for key in keys:
-        if any(_covers(o, key) for o in overridden):
+        if any(covers(o, key) for o in overridden):
             return key
     for key in keys:
         node: Any = data
@@ -641,7 +497,7 @@ def _cross_check(sc: Scenario, speed_key: str, fail, data: dict) -> None:
             )
 
     if sc.track.kind == "winkler" and sc.track.winkler_c == 0.0:
-        from .winkler import critical_speed
+        from .analytic.winkler import critical_speed
 
         v_cr = critical_speed(sc.track.rail, sc.track.winkler_k)
         if sc.speed >= v_cr:
@@ -759,29 +615,8 @@ def load_scenario(path: str | Path, overrides: Sequence[str] = ()) -> tuple[Scen
     from an override ``file`` is ``"--set"``; otherwise the path and, best effort, the line.
     """
     path = Path(path)
-    source = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        reason = getattr(exc, "strerror", None) or exc
-        raise ScenarioError("<file>", f"cannot read scenario file: {reason}", source) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        match = re.search(r"line (\d+)", str(exc))
-        raise ScenarioError("<toml>", f"invalid TOML: {exc}", source, int(match.group(1)) if match else None) from None
-
-    overridden: list[str] = []
-    for item in overrides:
-        overridden.append(_apply_override(data, item))
-    lines = _key_lines(text)
-
-    def fail(key: str, message: str) -> ScenarioError:
-        if any(_covers(o, key) for o in overridden):
-            return ScenarioError(key, message, OVERRIDE_SOURCE, None)
-        return ScenarioError(key, message, source, _find_line(lines, key))
-
-    fail.overridden = overridden
+    data, text = read_toml(path)
+    fail, _ = file_failer(data, str(path), text, overrides)
     return _build(data, path.stem, fail)
 
 
@@ -799,136 +634,3 @@ def bundled_path(name: str) -> Path:
     return Path(__file__).resolve().parent.parent / "scenarios" / name
 
 
-# ---------------------------------------------------------------------------------------
-# Overrides
-
-_PART = re.compile(r"^([A-Za-z0-9_\-]+)(?:\[(\d+)\])?$")
-
-
-def _split_key(key: str) -> list[tuple[str, int | None]]:
-    parts = []
-    for part in key.split("."):
-        m = _PART.match(part.strip())
-        if not m:
-            raise ScenarioError(key, "malformed key (expected dotted.key or voids[k].key)", OVERRIDE_SOURCE)
-        parts.append((m.group(1), None if m.group(2) is None else int(m.group(2))))
-    return parts
-
-
-_BARE_WORD = re.compile(r"^[A-Za-z_][A-Za-z0-9_.\- ]*$")
-
-
-def _parse_value(text: str, key: str = "") -> Any:
-    """A ``--set`` value as TOML; unquoted words (``kind=ten_dof``, ``name=my run``) are a
-    string. Anything else that is not valid TOML (``name="abc``, ``x=[1,``) is refused."""
-    try:
-        return tomllib.loads("v = " + text)["v"]
-    except tomllib.TOMLDecodeError as exc:
-        if _BARE_WORD.match(text) and text.lower() not in ("nan", "inf", "true", "false"):
-            return text
-        reason = str(exc).split(" (at ")[0]
-        raise ScenarioError(key or text, f"malformed value {text!r}: not a TOML value ({reason}); "
-                            'quote strings with spaces or symbols, e.g. name="my case"',
-                            OVERRIDE_SOURCE) from None
-
-
-def _apply_override(data: dict, item: str) -> str:
-    """Set ``data[dotted.key] = value`` in place; return the dotted key that now holds
-    override data (the outermost table the override had to create, else the key itself)."""
-    key, sep, raw = item.partition("=")
-    key = key.strip()
-    if not sep or not key:
-        raise ScenarioError(item, 'expected --set dotted.key=value (e.g. "speed_kmh=300")', OVERRIDE_SOURCE)
-    parts = _split_key(key)
-    value = _parse_value(raw.strip(), key)
-
-    node: Any = data
-    walked: list[str] = []
-    created: str | None = None
-    for i, (name, index) in enumerate(parts):
-        last = i == len(parts) - 1
-        walked.append(name)
-        if not isinstance(node, dict):
-            raise ScenarioError(".".join(walked[:-1]), "is not a table: cannot set a key inside it", OVERRIDE_SOURCE)
-        if index is None:
-            if last:
-                node[name] = value
-            else:
-                if name not in node:
-                    node[name] = {}
-                    created = created or ".".join(walked)
-                node = node[name]
-            continue
-        array = node.get(name)
-        label = f"{name}[{index}]"
-        walked[-1] = label
-        if not isinstance(array, list) or index >= len(array):
-            have = len(array) if isinstance(array, list) else 0
-            raise ScenarioError(".".join(walked), f"no such entry ({name} has {have})", OVERRIDE_SOURCE)
-        if last:
-            array[index] = value
-        else:
-            node = array[index]
-
-    # The speed is given in exactly one unit: overriding one replaces the other.
-    if key == "speed_kmh":
-        data.pop("speed_mps", None)
-    elif key == "speed_mps":
-        data.pop("speed_kmh", None)
-    return created or ".".join(walked)
-
-
-def _covers(override: str, key: str) -> bool:
-    """Whether an error on ``key`` stems from the overridden ``override`` key."""
-    return key == override or key.startswith(override + ".") or key.startswith(override + "[")
-
-
-# ---------------------------------------------------------------------------------------
-# Line numbers (best effort: table headers and key names; no multi-line values)
-
-_ARRAY_HEADER = re.compile(r"^\s*\[\[\s*([^\]]+?)\s*\]\]")
-_HEADER = re.compile(r"^\s*\[\s*([^\]\[]+?)\s*\]")
-_ASSIGN = re.compile(r"^\s*([A-Za-z0-9_\-.\"' ]+?)\s*=")
-
-
-def _clean(dotted: str) -> str:
-    return ".".join(p.strip().strip("\"'") for p in dotted.split("."))
-
-
-def _key_lines(text: str) -> dict[str, int]:
-    lines: dict[str, int] = {}
-    table = ""
-    array_counts: dict[str, int] = {}
-    for number, line in enumerate(text.splitlines(), start=1):
-        if m := _ARRAY_HEADER.match(line):
-            name = _clean(m.group(1))
-            k = array_counts.get(name, 0)
-            array_counts[name] = k + 1
-            table = f"{name}[{k}]"
-            lines.setdefault(name, number)
-        elif m := _HEADER.match(line):
-            table = _clean(m.group(1))
-        elif m := _ASSIGN.match(line):
-            key = _clean(m.group(1))
-            key = f"{table}.{key}" if table else key
-            lines.setdefault(key, number)
-            continue
-        else:
-            continue
-        lines.setdefault(table, number)
-    return lines
-
-
-def _find_line(lines: dict[str, int], key: str) -> int | None:
-    """The line of ``key``, else of the nearest enclosing table that appears in the file."""
-    candidate = key
-    while candidate:
-        if candidate in lines:
-            return lines[candidate]
-        if candidate.endswith("]"):
-            candidate = candidate[: candidate.rindex("[")]
-        elif "." in candidate:
-            candidate = candidate.rsplit(".", 1)[0]
-        else:
-            break
-    return None

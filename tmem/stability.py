@@ -35,7 +35,7 @@ __all__ = ["FORCE_MULTIPLE", "DISPLACEMENT_MULTIPLE", "QUANTITIES", "divergence_
 FORCE_MULTIPLE = 20.0  # contact-force bound / largest static wheel load
 DISPLACEMENT_MULTIPLE = 50.0  # displacement bound / largest static displacement
 
-# tmem.engine.DIV_* codes -> the quantity that left its bound
+# tmem.engine.layout.DIV_* codes -> the quantity that left its bound
 QUANTITIES = {1: "contact force", 2: "rail displacement", 3: "sleeper displacement",
               4: "ballast-mass displacement", 5: "vehicle DOF"}
 _UNITS = {1: "N", 2: "m", 3: "m", 4: "m", 5: ""}

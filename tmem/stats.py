@@ -71,7 +71,7 @@ from typing import Sequence
 import numpy as np
 from scipy import stats as sps
 
-from .outputs import json_ready
+from .io.files import json_ready
 
 __all__ = [
     "wilson_interval",

@@ -18,7 +18,7 @@ import numpy as np
 
 from .model import GRAVITY, Vehicle
 
-# Output column of each upper DOF q, by vehicle kind (tmem.outputs, tmem.recording)
+# Output column of each upper DOF q, by vehicle kind (tmem.io.outputs, tmem.io.recording)
 UPPER_COLUMNS = {
     "ten_dof": ("car_body_displacement_m", "car_body_pitch_rad", "front_bogie_displacement_m",
                 "front_bogie_pitch_rad", "rear_bogie_displacement_m", "rear_bogie_pitch_rad"),

@@ -8,9 +8,9 @@ table; the tests assert on the same functions.
 1. **Continuous foundation.** A constant load moving along the Table 3 rail on a damped
    Winkler foundation (5 % of critical damping) at 0.3 and 0.9 times the critical speed:
    the settled deflection under the load against the closed-form steady state
-   (:func:`tmem.winkler.steady_state_deflection`).
+   (:func:`tmem.analytic.winkler.steady_state_deflection`).
 2. **Static.** A 100 kN load at rest over a sleeper and at mid-span of the Table 3 track:
-   tmem's static start against the exact solution of :mod:`tmem.exact_static` (sleepers on
+   tmem's static start against the exact solution of :mod:`tmem.analytic.exact_static` (sleepers on
    mesh nodes, and inside elements with the in-element compliance: exact to round-off), and
    vertical equilibrium (ground reactions = load).
 3. **Sheng et al. (section 4.1).** The steady state repeats from bay to bay.
@@ -82,7 +82,7 @@ class Check:
 
 def winkler_checks() -> list[Check]:
     from .simulate import run_batch
-    from .winkler import critical_speed, steady_state_deflection
+    from .analytic.winkler import critical_speed, steady_state_deflection
 
     k_f, load, dt, h, half = 2.0e8, 1.0e5, 2.0e-5, 0.2, 40.0
     c_f = 0.05 * 2.0 * math.sqrt(k_f * TABLE3_RAIL["mass_per_length_kg_m"])  # 5 % critical
@@ -115,7 +115,7 @@ def winkler_checks() -> list[Check]:
 # --- rung 2 ------------------------------------------------------------------------------
 
 def static_checks() -> list[Check]:
-    from .exact_static import static_solution
+    from .analytic.exact_static import static_solution
     from .instance import build_instance
     from .laws import slot_of
 
@@ -187,8 +187,8 @@ def paper_forces(speeds_kmh=(240.0, 320.0, 360.0), cases=tuple(range(1, 10)),
                  overrides=()) -> dict[float, dict[int, float]]:
     """Maximum contact force [N] (over the wheels and the passage) of the section 4.2 cases at
     each speed, the numerics of scenarios/paper_4_2_case1.toml: ``{speed_kmh: {case: F}}``.
-    One batched ensemble (:func:`tmem.sweep.run_sweep`)."""
-    from .sweep import build_grid, run_sweep
+    One batched ensemble (:func:`tmem.paper_cases.run_sweep`)."""
+    from .paper_cases import build_grid, run_sweep
 
     pts = build_grid(bundled_path("paper_4_2_case1.toml"), cases, speeds_kmh, overrides,
                      figure=False)

@@ -9,7 +9,7 @@ What it runs, in this one process, and writes (nothing in the report is typed by
    tests/fixed_frame_track.py (32 elements per bay) -> figures/sheng_bay.png.
 2. Section 4.2: cases 1-9 x 200-400 km/h (every 20 km/h) for each reading of the paper
    (Table 2 as-is or halved; track self-weight off or on), each reading one batched ensemble
-   (tmem.sweep, the engine of ``tmem sweep``) -> figures/fig6_contact_force.png,
+   (tmem.paper_cases, the engine of ``tmem sweep``) -> figures/fig6_contact_force.png,
    figures/fig7_daf*.png, figures/readings_320kmh.png, docs/data/sweep_*.csv.
 3. The verification ladder (tmem.verify, as ``tmem verify``), printed into the report.
 """
@@ -41,8 +41,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 import tmem  # noqa: E402
-from tmem import sweep as sw  # noqa: E402
-from tmem.plots import write_sweep_plots  # noqa: E402
+from tmem import paper_cases as sw  # noqa: E402
+from tmem.io.plots import write_sweep_plots  # noqa: E402
 from tmem.scenario import bundled_path, load_scenario  # noqa: E402
 from tmem.simulate import run_batch  # noqa: E402
 from tmem.verify import PAPER_CASE4_PEAK_N, bay_to_bay, format_table, run_ladder  # noqa: E402

@@ -2,8 +2,9 @@
 
 ``write_recording(results, path)`` writes one or several ``RunResult`` (each its own entity
 tree) into one file with a default layout: the 3-D track and vehicle beside the contact-force
-and deflection plots. ``record_worst_samples`` re-runs the most severe Monte Carlo samples
-with recording on and adds the DAF distribution of the ensemble.
+and deflection plots, optionally with the DAF of a whole ensemble or sweep
+(``tmem.io.aggregates``). It only draws: the drivers re-run the cases to record
+(``tmem.campaign.record_worst_samples``, ``tmem.paper_cases.record_sweep``).
 
 Recorded and derived. Every series is a channel of ``RunResult`` unchanged (float64, every
 recorded step). The 3-D view draws the engine's frames (``RunResult.frames``, kept by
@@ -13,8 +14,7 @@ of the truncated segment. Whoever records asks the run for frames at the 3-D dec
 Derived here, for display only: the vertical exaggeration, the drawn shapes, the support
 state colours, the body boxes' rest heights, and the far-field rest value where the engine
 does not simulate a sleeper or ballast mass (outside the truncated segment). A result
-without frames falls back to a rail line fitted to the deflection under the wheels and to
-sleepers at rest (only the void sleepers move), labelled so.
+without frames is refused (ValueError): nothing here computes mechanics.
 
 Timelines (both on every temporal row):
 
@@ -50,9 +50,6 @@ by ``scale``, stated in the labels and the view name)
     the sprung mass) bouncing and pitching with ``vehicle_upper`` less the static suspension
     compression (``static_upper`` at zero wheel displacement), so that at static equilibrium
     they sit on their wheels as drawn; pitch drawn as ``atan(scale * angle)``.
-    Without frames: ``rail`` is a superposition of Winkler influence lines, one per wheel,
-    fitted to the recorded deflection under every wheel; ``sleepers`` and ``ballast`` are
-    static, at rest; ``void_sleepers`` move with their recorded displacement.
     Appearance that does not change (half sizes, fill mode, fixed colours and labels) is
     logged once as static; positions and support states per frame.
 ``R/about`` (static text): what is shown, the scale, what is recorded and what derived.
@@ -69,19 +66,19 @@ import os
 import shutil
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .model import Scenario
-from .results import RunResult
+from ..results import RunResult
+from .aggregates import (EnsembleDAF, ensemble_blueprint, log_ensemble, log_sweep,
+                         sweep_blueprint)
+from .files import replace_atomically
 
-__all__ = ["write_recording", "record_worst_samples", "EnsembleDAF", "RecordingError",
+__all__ = ["write_recording", "EnsembleDAF", "RecordingError",
            "check_enabled", "frame_every_for", "SUPPORT_COLORS", "MAX_AUTO_FRAMES"]
 
 MAX_AUTO_FRAMES = 1000  # 3-D frames when ``every`` is not given
-RAIL_POINT_SPACING = 0.2  # [m] between the points of the fitted rail line (no frames)
 SUPPORT_COLORS = {  # RGBA of a sleeper box by support state
     "supported": (150, 150, 150, 255),
     "hanging": (230, 80, 40, 255),  # void, support not engaged
@@ -110,20 +107,6 @@ class RecordingError(Exception):
     """The recording cannot be written (Rerun disabled, nothing written)."""
 
 
-@dataclass(frozen=True)
-class EnsembleDAF:
-    """DAF of every sample of an ensemble, logged on a ``sample`` sequence timeline.
-
-    sample_id : ndarray, shape (n,) int; daf : ndarray, shape (n,) [-];
-    speed_kmh : ndarray, shape (n,) [km/h]; thresholds : DAF thresholds of the summary.
-    """
-
-    sample_id: np.ndarray
-    daf: np.ndarray
-    speed_kmh: np.ndarray
-    thresholds: tuple[float, ...] = ()
-
-
 def check_enabled() -> None:
     """Raise RecordingError when the environment disables Rerun (e.g. ``RERUN=off``)."""
     import rerun as rr
@@ -146,10 +129,11 @@ def _auto_every(n_rec: int) -> int:
     return max(1, math.ceil(n_rec / MAX_AUTO_FRAMES))
 
 
-def frame_every_for(scenario: Scenario, every: int | None = None) -> int:
-    """Recorded rows per 3-D frame of a recording of ``scenario``: ``every`` when given,
-    else ``write_recording``'s default (at most ``MAX_AUTO_FRAMES`` frames). Pass it as
-    ``frame_every`` to the run that feeds the recording: its frames are then the 3-D frames.
+def frame_every_for(n_rows: int, every: int | None = None) -> int:
+    """Recorded rows per 3-D frame of a recording of a run with ``n_rows`` recorded rows
+    (``tmem.simulate.n_recorded(scenario)``): ``every`` when given, else at most
+    ``MAX_AUTO_FRAMES`` frames. Pass it as ``frame_every`` to the run that feeds the
+    recording: its frames are then the 3-D frames.
 
     Memory: a frame holds n_nodes + 2 n_slots doubles (case 4: 377; its 965 default frames
     are 2.9 MB in RunResult, and the whole recording is 9 MB)."""
@@ -157,52 +141,14 @@ def frame_every_for(scenario: Scenario, every: int | None = None) -> int:
         if every < 1:
             raise ValueError(f"every must be >= 1, got {every}")
         return int(every)
-    from .simulate import n_recorded
-
-    return _auto_every(n_recorded(scenario))
+    return _auto_every(int(n_rows))
 
 
 # ------------------------------------------------------------------------------ physics
-def _foundation_beta(result: RunResult) -> float:
-    """Wavenumber beta = (k / 4 EI)^(1/4) [1/m] of the rail on the equivalent continuous
-    foundation: pad, ballast and subgrade in series per sleeper bay (or the Winkler k)."""
-    tr = result.scenario.track
-    if tr.kind == "winkler":
-        k = tr.winkler_k
-    else:
-        springs = [tr.k1, tr.k2] + ([tr.k3] if tr.kind == "ballasted" else [])
-        k = 1.0 / sum(1.0 / s for s in springs if s > 0) / tr.sleeper_spacing
-    return (k / (4.0 * tr.rail.EI)) ** 0.25
-
-
-def _winkler_shape(beta: float, r: np.ndarray) -> np.ndarray:
-    """Static deflection of a beam on a Winkler foundation under a unit-peak point load."""
-    z = beta * np.abs(r)
-    return np.exp(-z) * (np.cos(z) + np.sin(z))
-
-
-def rail_line(result: RunResult, r: np.ndarray) -> np.ndarray:
-    """Fitted rail deflection [m] at moving coordinates ``r`` [m], shape (n_rec, len(r)), for
-    results without frames: Winkler influence lines, one per wheel, superposed and fitted to
-    the recorded deflection under every wheel (exact there); the far-field deflection away
-    from the train."""
-    from .track import far_field
-    from .vehicle import vehicle_system
-
-    offs = vehicle_system(result.scenario.vehicle).wheel_offsets
-    rw = -np.asarray(offs, dtype=float)
-    beta = _foundation_beta(result)
-    y_far = far_field(result.scenario.track)[0]
-    a = _winkler_shape(beta, rw[:, None] - rw[None, :])  # (n_w, n_w)
-    g = _winkler_shape(beta, r[:, None] - rw[None, :])  # (n_r, n_w)
-    p = g @ np.linalg.inv(a)
-    return y_far + (result.rail_deflection - y_far) @ p.T
-
-
 def _gap_closed(ys: np.ndarray, yb: np.ndarray, gap: np.ndarray, can: np.ndarray) -> np.ndarray:
     """Whether a void's support is engaged: compression ``ys - yb`` [m] beyond the ``gap``
     [m] and some support left (``can``: loss < 1), the engine's tensionless support law
-    (tmem.track.support_force). Arrays broadcast together."""
+    (tmem.laws.support_force). Arrays broadcast together."""
     return (ys - yb > gap) & can
 
 
@@ -211,7 +157,7 @@ def support_states(result: RunResult) -> tuple[np.ndarray, np.ndarray, np.ndarra
     each, with NaN (outside the segment; ballast: a track without ballast masses) replaced
     by the far-field rest value, and their support state index into ``("hanging", "gap
     closed")``, shape (n_rec, n_voids) int."""
-    from .track import far_field
+    from ..track import far_field
 
     sc = result.scenario
     far = far_field(sc.track)
@@ -261,7 +207,7 @@ def _pack_rgba(c) -> int:
 def _upper_names(kind: str, n_upper: int) -> tuple[list[int], list[int], list[str]]:
     """Columns of ``vehicle_upper`` that are bounce [m] and pitch [rad], and the body name
     of every column (``car_body_pitch_rad`` -> ``car body``)."""
-    from .vehicle import UPPER_COLUMNS
+    from ..vehicle import UPPER_COLUMNS
 
     cols = UPPER_COLUMNS[kind][:n_upper]
     bounce = [k for k, c in enumerate(cols) if c.endswith("_displacement_m")]
@@ -280,10 +226,14 @@ class _Tree:
         self.n = len(result.t)
         self.scale = float(scale) if scale else _auto_scale(result)
         fr = result.frames
-        self.fr = fr if fr is not None and self.n and len(fr.rows) else None
-        if self.fr is None:
-            self.every = every or _auto_every(self.n)
-            self.frames = np.arange(0, self.n, self.every) if self.n else np.arange(0)
+        if self.n and (fr is None or not len(fr.rows)):
+            raise ValueError(
+                "the result has no frames of the segment: run it with frame_every = "
+                "frame_every_for(n_recorded(scenario), every) (tmem.simulate)")
+        self.fr = fr if self.n else None
+        if self.fr is None:  # nothing recorded: only the track at rest and the text
+            self.every = every or 1
+            self.frames = np.arange(0)
         else:  # the 3-D frames are (a subset of) the engine's frames
             rows = np.asarray(self.fr.rows)
             step = int(rows[1] - rows[0]) if len(rows) > 1 else self.n
@@ -294,9 +244,9 @@ class _Tree:
                 raise ValueError(
                     f"every = {every}: the result holds frames every {step} recorded rows, so "
                     f"every must be a multiple of {step} (or None); run with frame_every = "
-                    "frame_every_for(scenario, every)")
-        from .rail import mesh_for
-        from .vehicle import vehicle_system
+                    "frame_every_for(n_recorded(scenario), every)")
+        from ..rail import mesh_for
+        from ..vehicle import vehicle_system
 
         self.veh = vehicle_system(sc.vehicle)
         self.mesh = mesh_for(sc.numerics, self.veh.wheel_offsets)
@@ -345,10 +295,7 @@ class _Tree:
         self.static_world()
         if self.n:
             self.rail_world()
-            if self.fr is not None:
-                self.track_frames_world()
-            else:
-                self.void_sleepers_world()
+            self.track_frames_world()
             self.vehicle_world()
         self.about()
 
@@ -389,9 +336,8 @@ class _Tree:
                                 radii=0.01, labels=["rail at rest"]), static=True)
         if not sc.track.has_sleepers:
             return
-        ls = sc.track.sleeper_spacing
         idx = self.sleeper_range()
-        if self.fr is not None and self.n:  # the moving parts: their fixed appearance
+        if self.n:  # the moving parts: their fixed appearance
             rec.log(self.path("world/sleepers"), rr.Boxes3D.from_fields(
                 half_sizes=[_SLEEPER_HALF], fill_mode="solid"), static=True)
             if sc.track.has_ballast_mass:
@@ -399,50 +345,17 @@ class _Tree:
                 rec.log(self.path("world/ballast"), rr.Boxes3D.from_fields(
                     half_sizes=[_BALLAST_HALF], colors=colors, labels=labels,
                     fill_mode="solid"), static=True)
-            return
-        # without frames: supported sleepers and all ballast at rest
-        voids = {v.sleeper for v in sc.voids}
-        sup = np.array([i for i in idx if i not in voids], dtype=float)
-        zc = _SLEEPER_TOP - _SLEEPER_HALF[2]
-        rec.log(self.path("world/sleepers"), rr.Boxes3D(
-            centers=np.column_stack([sup * ls, 0 * sup, zc + 0 * sup]),
-            half_sizes=[_SLEEPER_HALF], colors=[SUPPORT_COLORS["supported"]], fill_mode="solid",
-            labels=["sleepers at rest (no frames recorded)"] if len(sup) else None),
-            static=True)
-        if sc.track.has_ballast_mass:
-            xb = idx * ls
-            zb, colors, labels = self.ballast_rest(idx)
-            rec.log(self.path("world/ballast"), rr.Boxes3D(
-                centers=np.column_stack([xb, 0 * xb, zb]),
-                half_sizes=[_BALLAST_HALF], colors=colors, labels=labels, fill_mode="solid"),
-                static=True)
-
-    def rail_points(self) -> np.ndarray:
-        """Moving coordinates [m] of the fitted rail line (no frames): every
-        ``RAIL_POINT_SPACING`` near the wheels (within 6 / beta, where the influence lines
-        exceed 0.25 % of their peak), and the two ends of the truncated segment."""
-        reach = 6.0 / _foundation_beta(self.res)
-        r = np.arange(self.mesh.r_rear, self.mesh.r_front + 1e-9, RAIL_POINT_SPACING)
-        near = np.min(np.abs(r[:, None] + self.veh.wheel_offsets[None, :]), axis=1) <= reach
-        near[[0, -1]] = True
-        return r[near]
 
     # --- animated geometry (every ``self.every``-th recorded step)
     def rail_world(self) -> None:
-        """The rail over the truncated moving segment: through the nodal deflections of the
-        frames, or (no frames) the Winkler fit to the deflection under the wheels."""
+        """The rail over the truncated moving segment, through the frames' nodal
+        deflections."""
         rr, rec, res, s = self.rr, self.rec, self.res, self.scale
         f = self.frames
         pos = res.position[f]
-        if self.fr is not None:
-            r = np.asarray(self.fr.node_r, dtype=float)
-            y = np.asarray(self.fr.rail_deflection)[self.sel]
-            label = f"rail, nodal deflection x{s:g}"
-        else:
-            r = self.rail_points()
-            y = rail_line(res, r)[f]
-            label = (f"rail, deflection x{s:g} (no frames recorded: fitted to the deflection "
-                     "under the wheels)")
+        r = np.asarray(self.fr.node_r, dtype=float)
+        y = np.asarray(self.fr.rail_deflection)[self.sel]
+        label = f"rail, nodal deflection x{s:g}"
         strips = np.stack([pos[:, None] + r[None, :], np.zeros_like(y), -s * y], axis=-1)
         rec.log(self.path("world/rail"), rr.LineStrips3D.from_fields(
             colors=[_RAIL], radii=[0.015], labels=[label]), static=True)
@@ -453,7 +366,7 @@ class _Tree:
         """Every sleeper (coloured by support state) and ballast mass the segment passes
         over, at its displacement in the frame, or at the far-field rest value while
         outside the segment (not simulated there)."""
-        from .track import far_field
+        from ..track import far_field
 
         rr, rec, sc, s = self.rr, self.rec, self.res.scenario, self.scale
         tr = sc.track
@@ -495,30 +408,6 @@ class _Tree:
             rec.send_columns(self.path("world/ballast"), indexes=ix, columns=rr.Boxes3D.columns(
                 centers=np.stack([xs, np.zeros_like(zb), zb], axis=-1).reshape(-1, 3),
             ).partition([ns] * nf))
-
-    def void_sleepers_world(self) -> None:
-        """Without frames: the void sleepers alone move, with their recorded displacement."""
-        rr, rec, res, sc, s = self.rr, self.rec, self.res, self.res.scenario, self.scale
-        if not (sc.voids and sc.track.has_sleepers):
-            return
-        f = self.frames
-        nf = len(f)
-        ys, _, closed = support_states(res)
-        ys, closed = ys[f], closed[f]
-        nv = len(sc.voids)
-        xs = np.array([v.sleeper for v in sc.voids], dtype=float) * sc.track.sleeper_spacing
-        zc = _SLEEPER_TOP - _SLEEPER_HALF[2] - s * ys
-        centers = np.stack([np.broadcast_to(xs, ys.shape), np.zeros_like(ys), zc], axis=-1)
-        states = np.array(_STATES[1:])[closed]
-        colors = np.array([_pack_rgba(SUPPORT_COLORS[k]) for k in states.ravel()],
-                          dtype=np.uint32)
-        labels = [f"sleeper {v.sleeper}: {st}" for row in states for v, st in zip(sc.voids, row)]
-        rec.log(self.path("world/void_sleepers"), rr.Boxes3D.from_fields(
-            half_sizes=[_SLEEPER_HALF], fill_mode="solid"), static=True)
-        rec.send_columns(self.path("world/void_sleepers"), indexes=self.index(f),
-                         columns=rr.Boxes3D.columns(centers=centers.reshape(-1, 3),
-                                                    colors=colors, labels=labels,
-                                                    ).partition([nv] * nf))
 
     def vehicle_world(self) -> None:
         """Wheels at their recorded displacement (absolute, like the rail they sit on); car
@@ -571,7 +460,6 @@ class _Tree:
     def about(self) -> None:
         res, sc = self.res, self.res.scenario
         daf = res.daf
-        framed = self.fr is not None
         lines = [
             f"# {sc.name} at {sc.speed * 3.6:.1f} km/h",
             "",
@@ -594,39 +482,22 @@ class _Tree:
             "suspension compression included).",
             "",
             f"3-D view: vertical displacements exaggerated x{self.scale:g}; one frame every "
-            f"{self.every} recorded step(s)"
-            + (", each a snapshot of the whole simulated segment" if framed else
-               " (no frames of the segment were recorded with this result)") + ".",
+            f"{self.every} recorded step(s), each a snapshot of the whole simulated segment.",
             "",
         ]
         gap_rule = ("blue = gap closed (the sleeper has moved down relative to its ballast by "
                     "more than the gap and some support remains: the support is engaged)")
-        if framed:
-            lines += [
-                "* Rail: a line through the computed nodal deflections of the truncated "
-                "segment that moves with the train.",
-                "* Sleepers: every sleeper at its computed displacement; grey = supported, "
-                f"void sleepers orange = hanging, {gap_rule}.",
-                "* Ballast masses: under every sleeper, at their computed displacement; under "
-                "a void darker and lowered by the gap (same exaggeration)."
-                if sc.track.has_ballast_mass else "* No ballast masses on this track.",
-                "* Outside the truncated segment the model does not simulate the track: "
-                "sleepers and ballast are drawn there at their far-field rest position.",
-            ]
-        else:
-            lines += [
-                "* Rail: drawn over the truncated segment that moves with the train. This "
-                "result holds the rail deflection under the wheels only; the line is a "
-                "superposition of Winkler influence lines (one per wheel, equivalent "
-                "foundation of pad, ballast and subgrade in series) fitted to the recorded "
-                "deflection under every wheel; it is not the computed rail profile between "
-                "and beyond the wheels (run with frames for that).",
-                "* Sleepers: grey = supported, at rest (not in this result); void sleepers "
-                f"move with their recorded displacement, orange = hanging, {gap_rule}. "
-                "Outside the truncated segment a void sleeper is drawn at rest.",
-                "* Ballast masses: static boxes at rest; under a void darker and lowered by "
-                "the gap (same exaggeration).",
-            ]
+        lines += [
+            "* Rail: a line through the computed nodal deflections of the truncated "
+            "segment that moves with the train.",
+            "* Sleepers: every sleeper at its computed displacement; grey = supported, "
+            f"void sleepers orange = hanging, {gap_rule}.",
+            "* Ballast masses: under every sleeper, at their computed displacement; under "
+            "a void darker and lowered by the gap (same exaggeration)."
+            if sc.track.has_ballast_mass else "* No ballast masses on this track.",
+            "* Outside the truncated segment the model does not simulate the track: "
+            "sleepers and ballast are drawn there at their far-field rest position.",
+        ]
         lines.append(
             "* Wheels: recorded displacement. Car body and bogies: the recorded upper vehicle "
             "DOFs, drawn less the static suspension compression so that at rest they sit on "
@@ -676,52 +547,6 @@ class _Tree:
         )
 
 
-def _log_ensemble(rec, ens: EnsembleDAF) -> None:
-    import rerun as rr
-
-    ids = np.asarray(ens.sample_id, dtype=np.int64)
-    daf = np.asarray(ens.daf, dtype=float)
-    ok = np.isfinite(daf)
-    ids, daf, speed = ids[ok], daf[ok], np.asarray(ens.speed_kmh, dtype=float)[ok]
-    if not len(daf):
-        return
-    o = np.argsort(ids, kind="stable")
-    rec.log("/ensemble/daf", rr.SeriesPoints(names=["DAF"], marker_sizes=[2.0]), static=True)
-    rec.send_columns("/ensemble/daf", indexes=[rr.TimeColumn("sample", sequence=ids[o])],
-                     columns=rr.Scalars.columns(scalars=daf[o]))
-    rec.log("/ensemble/speed_kmh", rr.SeriesPoints(names=["speed [km/h]"], marker_sizes=[2.0]),
-            static=True)
-    rec.send_columns("/ensemble/speed_kmh", indexes=[rr.TimeColumn("sample", sequence=ids[o])],
-                     columns=rr.Scalars.columns(scalars=speed[o]))
-    lo, hi = float(daf.min()), float(daf.max())
-    n_bins = int(min(50, max(5, math.ceil(math.sqrt(len(daf))))))
-    counts, edges = np.histogram(daf, bins=n_bins, range=(lo, hi if hi > lo else lo + 1e-3))
-    rec.log("/ensemble/daf_histogram", rr.BarChart(counts.astype(np.float64),
-                                                   abscissa=0.5 * (edges[1:] + edges[:-1])),
-            static=True)
-    thr = ", ".join(f"P(DAF > {t:g}) = {np.mean(daf > t):.3f}" for t in ens.thresholds)
-    rec.log("/ensemble/about", rr.TextDocument(
-        f"# DAF over {len(daf)} samples\n\nmin {lo:.3f}, median {np.median(daf):.3f}, "
-        f"max {hi:.3f}. {thr}\n\n`/ensemble/daf` on the `sample` timeline (sample id); "
-        "`/ensemble/daf_histogram`: counts per DAF bin (x axis: bin centre DAF). The other "
-        "tabs are the most severe samples, re-run with recording on.",
-        media_type="text/markdown"), static=True)
-
-
-def _ensemble_blueprint():
-    import rerun.blueprint as rrb
-
-    return rrb.Horizontal(
-        rrb.Vertical(rrb.BarChartView(origin="/ensemble/daf_histogram",
-                                      name="DAF distribution (counts)"),
-                     rrb.TextDocumentView(origin="/ensemble/about", name="Summary")),
-        rrb.Vertical(rrb.TimeSeriesView(origin="/ensemble/daf",
-                                        name="DAF per sample (timeline sample)"),
-                     rrb.TimeSeriesView(origin="/ensemble/speed_kmh",
-                                        name="Speed per sample (timeline sample)")),
-        name="ensemble")
-
-
 def write_recording(results: RunResult | Sequence[RunResult], path: str | Path, *,
                     names: Sequence[str] | None = None, every: int | None = None,
                     scale: float | None = None, spawn: bool = False,
@@ -734,10 +559,9 @@ def write_recording(results: RunResult | Sequence[RunResult], path: str | Path, 
         for several; ``/`` and spaces are replaced).
     every
         One 3-D frame per ``every`` recorded steps; the time series keep every recorded
-        step. Default: the result's frames (``RunResult.frames``), or without frames at most
-        ``MAX_AUTO_FRAMES`` frames. With frames, ``every`` must be a multiple of their
-        decimation (ValueError otherwise): run with ``frame_every=frame_every_for(scenario,
-        every)``.
+        step. Default: the result's frames (``RunResult.frames``); ``every`` must be a
+        multiple of their decimation (ValueError otherwise): run with
+        ``frame_every=frame_every_for(n_recorded(scenario), every)``.
     scale
         Vertical exaggeration of the 3-D view (default: a round factor per result).
     spawn
@@ -746,11 +570,10 @@ def write_recording(results: RunResult | Sequence[RunResult], path: str | Path, 
     ensemble
         DAF of every sample of a Monte Carlo run, logged under ``/ensemble``.
     sweep
-        Rows of a ``tmem sweep`` grid (``tmem.sweep.SweepRow``): DAF per case against the
+        Rows of a ``tmem sweep`` grid (``tmem.paper_cases.SweepRow``): DAF per case against the
         speed, logged under ``/sweep`` on the ``speed_kmh`` timeline (km/h, rounded).
 
-    A result without frames is drawn with a fitted rail line and sleepers at rest (labelled
-    so). Returns the path. Raises RecordingError if Rerun is disabled or nothing was written.
+    A result with recorded rows but no frames is refused (ValueError). Returns the path. Raises RecordingError if Rerun is disabled or nothing was written.
     The file appears complete or not at all (written under a temporary name, then moved).
     """
     import rerun as rr
@@ -772,40 +595,40 @@ def write_recording(results: RunResult | Sequence[RunResult], path: str | Path, 
     path = Path(path)
     check_enabled()
     trees = [_Tree(r, root, every, scale) for r, root in zip(results, roots)]
-    views = ([_ensemble_blueprint()] if ensemble is not None else []) + (
-        [_sweep_blueprint()] if sweep else []) + [
+    views = ([ensemble_blueprint()] if ensemble is not None else []) + (
+        [sweep_blueprint()] if sweep else []) + [
         t.blueprint(name=(root.strip("/") or None)) for t, root in zip(trees, roots)]
     layout = views[0] if len(views) == 1 else rrb.Tabs(*views)
     bp = rrb.Blueprint(layout, rrb.TimePanel(timeline="position_mm"), collapse_panels=False)
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    rec = rr.RecordingStream("tmem")
-    viewer = spawn and display_available()
-    if viewer:
-        rr.spawn(port=spawn_port, connect=False)
-        rec.set_sinks(rr.FileSink(str(tmp)),
-                      rr.GrpcSink(f"rerun+http://127.0.0.1:{spawn_port}/proxy"),
-                      default_blueprint=bp)
-    else:
-        rec.save(str(tmp), default_blueprint=bp)
-    if len(results) == 1:
-        rec.send_recording_name(results[0].scenario.name)
-    try:
-        if ensemble is not None:
-            _log_ensemble(rec, ensemble)
-        if sweep:
-            _log_sweep(rec, sweep)
-        for t in trees:
-            t.log(rec)
-    finally:
-        rec.flush(timeout_sec=30.0)
-        rec.disconnect()
-    if not tmp.exists() or tmp.stat().st_size == 0:
-        raise RecordingError(f"Rerun wrote nothing to {path} (is RERUN={os.environ.get('RERUN')!r} "
-                             "set?)")
-    os.replace(tmp, path)
-    return path
+
+    def write(tmp: Path) -> None:
+        rec = rr.RecordingStream("tmem")
+        if spawn and display_available():
+            rr.spawn(port=spawn_port, connect=False)
+            rec.set_sinks(rr.FileSink(str(tmp)),
+                          rr.GrpcSink(f"rerun+http://127.0.0.1:{spawn_port}/proxy"),
+                          default_blueprint=bp)
+        else:
+            rec.save(str(tmp), default_blueprint=bp)
+        if len(results) == 1:
+            rec.send_recording_name(results[0].scenario.name)
+        try:
+            if ensemble is not None:
+                log_ensemble(rec, ensemble)
+            if sweep:
+                log_sweep(rec, sweep)
+            for t in trees:
+                t.log(rec)
+        finally:
+            rec.flush(timeout_sec=30.0)
+            rec.disconnect()
+        if not tmp.exists() or tmp.stat().st_size == 0:
+            raise RecordingError(f"Rerun wrote nothing to {path} (is "
+                                 f"RERUN={os.environ.get('RERUN')!r} set?)")
+
+    return replace_atomically(path, write)
 
 
 def spawn_note(spawn: bool) -> str | None:
@@ -815,120 +638,3 @@ def spawn_note(spawn: bool) -> str | None:
                 "open it with `rerun FILE.rrd`" + ("" if shutil.which("rerun") else
                                                   " or `python -m rerun FILE.rrd`"))
     return None
-
-
-# ------------------------------------------------------------------------------ sweeps
-def _log_sweep(rec, rows) -> None:
-    import rerun as rr
-
-    cases = sorted({r.case for r in rows})
-    speeds = sorted({r.speed_kmh for r in rows})
-    daf = {(r.case, r.speed_kmh): r.daf for r in rows}
-    for case in cases:
-        pts = [(v, daf[(case, v)]) for v in speeds
-               if (case, v) in daf and np.isfinite(daf[(case, v)])]
-        if not pts:
-            continue
-        v, d = (np.array(a) for a in zip(*pts))
-        rec.log(f"/sweep/daf/case_{case}", rr.SeriesLines(names=[f"case {case}"]), static=True)
-        rec.send_columns(f"/sweep/daf/case_{case}",
-                         indexes=[rr.TimeColumn("speed_kmh", sequence=np.rint(v).astype(np.int64))],
-                         columns=rr.Scalars.columns(scalars=d))
-    # bars per case at the speed nearest 320 km/h (the paper's Fig. 6): seen on any timeline
-    v0 = min(speeds, key=lambda v: (abs(v - 320.0), v))
-    bars = np.array([daf.get((c, v0), np.nan) for c in cases], dtype=float)
-    rec.log("/sweep/daf_by_case", rr.BarChart(np.nan_to_num(bars), abscissa=np.array(cases, float)),
-            static=True)
-    head = "| km/h | " + " | ".join(f"case {c}" for c in cases) + " |"
-    table = [head, "|" + "---|" * (len(cases) + 1)] + [
-        f"| {v:g} | " + " | ".join(f"{daf.get((c, v), np.nan):.3f}" for c in cases) + " |"
-        for v in speeds]
-    rec.log("/sweep/about", rr.TextDocument(
-        f"# Sweep: {len(cases)} void patterns x {len(speeds)} speeds\n\n"
-        "DAF = max contact force / static wheel load. Case 1: one hanging sleeper; case "
-        "k >= 2: two, with k - 1 supported sleepers between.\n\n" + "\n".join(table) + "\n\n"
-        f"Bars: the DAF of each case at {v0:g} km/h. The DAF-against-speed plot uses the "
-        "`speed_kmh` timeline (km/h, rounded): pick it in the time panel (the other tabs, the "
-        "cases re-run with recording on, use `position_mm` or `time`).",
-        media_type="text/markdown"), static=True)
-
-
-def _sweep_blueprint():
-    import rerun.blueprint as rrb
-
-    return rrb.Horizontal(
-        rrb.Vertical(rrb.BarChartView(origin="/sweep/daf_by_case", name="DAF per case"),
-                     rrb.TimeSeriesView(origin="/sweep/daf",
-                                        name="DAF against speed (timeline speed_kmh)")),
-        rrb.TextDocumentView(origin="/sweep/about", name="DAF table"), name="sweep")
-
-
-def record_sweep(points: Sequence, rows: Sequence, path: str | Path, *,
-                 every: int | None = None, spawn: bool = False) -> tuple[Path, list]:
-    """Re-run the grid points that the sweep's contact-force figure shows (``SweepPoint.
-    recorded``; without any, the three with the largest DAF) with every step recorded and
-    frames on, and write them with the DAF of every grid point (``rows``) to ``path``.
-    Returns (path, the re-run points)."""
-    import dataclasses
-
-    from .simulate import run_batch
-
-    check_enabled()
-    chosen = [p for p in points if p.recorded]
-    if not chosen:
-        daf = {(r.case, r.speed_kmh): r.daf for r in rows}
-        ranked = sorted((p for p in points if np.isfinite(daf[(p.case, p.speed_kmh)])),
-                        key=lambda p: -daf[(p.case, p.speed_kmh)])
-        chosen = ranked[:3]
-    scenarios = [dataclasses.replace(p.scenario, numerics=dataclasses.replace(
-        p.scenario.numerics, record_every=1)) for p in chosen]
-    frame_every = max((frame_every_for(sc, every) for sc in scenarios), default=1)
-    results = run_batch(scenarios, record=True, frame_every=frame_every) if chosen else []
-    names = [f"case_{p.case}_{p.speed_kmh:g}kmh".replace(".", "_") for p in chosen]
-    write_recording(results, path, names=names, every=every, spawn=spawn, sweep=rows)
-    return Path(path), chosen
-
-
-# ------------------------------------------------------------------------------ ensembles
-def worst_samples(samples_file: str | Path, n: int) -> list[int]:
-    """Ids of the ``n`` samples with the largest DAF (diverged samples excluded)."""
-    import pyarrow.parquet as pq
-
-    t = pq.read_table(samples_file, columns=["sample_id", "daf", "status"])
-    ids = np.asarray(t.column("sample_id").to_numpy())
-    daf = np.asarray(t.column("daf").to_numpy(zero_copy_only=False), dtype=float)
-    ok = (np.array(t.column("status").to_pylist()) == "ok") & np.isfinite(daf)
-    ids, daf = ids[ok], daf[ok]
-    order = np.lexsort((ids, -daf))  # largest DAF first, ties by id
-    return [int(i) for i in ids[order[:n]]]
-
-
-def record_worst_samples(out_dir: str | Path, base: dict, spec, path: str | Path, n: int = 3, *,
-                         every: int | None = None, spawn: bool = False) -> tuple[Path, list[int]]:
-    """Re-run the ``n`` most severe samples of the Monte Carlo run in ``out_dir`` (from its
-    samples.parquet) with recording and frames on (``every``: recorded rows per 3-D frame,
-    default one decimation for all that keeps each at most ``MAX_AUTO_FRAMES`` frames), and
-    write them with the DAF distribution of all samples to ``path``. A sample depends only
-    on the seed and its id, so the re-run is the sample of the table. Returns (path, sample
-    ids recorded, most severe first)."""
-    import pyarrow.parquet as pq
-
-    from .ensemble import draw_sample, sample_scenario
-    from .simulate import run_batch
-
-    out_dir = Path(out_dir)
-    samples_file = out_dir / "samples.parquet"
-    ids = worst_samples(samples_file, n)
-    check_enabled()
-    draws = [draw_sample(spec, i) for i in ids]
-    scenarios = [sample_scenario(base, d) for d in draws]
-    frame_every = max((frame_every_for(sc, every) for sc in scenarios), default=1)
-    results = run_batch(scenarios, record=True, frame_every=frame_every) if ids else []
-    t = pq.read_table(samples_file, columns=["sample_id", "daf", "speed_kmh"])
-    ens = EnsembleDAF(np.asarray(t.column("sample_id").to_numpy()),
-                      np.asarray(t.column("daf").to_numpy(zero_copy_only=False), dtype=float),
-                      np.asarray(t.column("speed_kmh").to_numpy(zero_copy_only=False), dtype=float),
-                      tuple(spec.thresholds))
-    write_recording(results, path, names=[f"sample_{i}" for i in ids], every=every, spawn=spawn,
-                    ensemble=ens)
-    return Path(path), ids

@@ -32,7 +32,6 @@ Each file is drawn to ``name.tmp.png`` in ``out_dir`` and moved into place with
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -44,7 +43,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
-from .stats import quantile_ci_min_samples, running_quantile, wilson_interval  # noqa: E402
+from ..stats import quantile_ci_min_samples, running_quantile, wilson_interval  # noqa: E402
+from .files import replace_atomically  # noqa: E402
 
 __all__ = ["write_plots", "write_sweep_plots", "PLOT_FILES", "SWEEP_PLOT_FILES", "DPI"]
 
@@ -60,18 +60,13 @@ def _nan(value) -> float:
 
 
 def _save(fig, out_dir: Path, name: str) -> Path:
-    final = out_dir / name
-    tmp = out_dir / (Path(name).stem + ".tmp.png")
     try:
         if fig.get_layout_engine() is None:  # a figure may set its own (Fig. 6)
             fig.tight_layout()
-        fig.savefig(tmp, dpi=DPI, format="png")
-        os.replace(tmp, final)
+        return replace_atomically(out_dir / name,
+                                  lambda tmp: fig.savefig(tmp, dpi=DPI, format="png"))
     finally:
         plt.close(fig)
-        if tmp.exists():
-            tmp.unlink()
-    return final
 
 
 def _mark_thresholds(ax, thresholds: Sequence[float]) -> None:

@@ -26,43 +26,21 @@ Each file is written to ``name.tmp-<pid>`` in ``out_dir`` and moved into place w
 from __future__ import annotations
 
 import json
-import math
-import os
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from . import __version__
-from .results import RunResult
-from .vehicle import UPPER_COLUMNS
+from .. import __version__
+from ..results import RunResult
+from .files import atomic_write_text, json_ready, replace_atomically
+from ..vehicle import UPPER_COLUMNS
 
 __all__ = ["summarize", "write_run", "TIMESERIES_FILE", "SUMMARY_FILE"]
 
 TIMESERIES_FILE = "timeseries.parquet"
 SUMMARY_FILE = "summary.json"
-
-
-def json_ready(value: Any) -> Any:
-    """Plain JSON types; NaN and infinities become None (JSON null)."""
-    if isinstance(value, dict):
-        return {str(k): json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_ready(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return [json_ready(v) for v in value.tolist()]
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        value = float(value)
-        return value if math.isfinite(value) else None
-    if isinstance(value, np.str_):
-        return str(value)
-    return value
 
 
 def summarize(result: RunResult, resolved: dict) -> dict:
@@ -136,18 +114,6 @@ def timeseries_table(result: RunResult, resolved: dict) -> pa.Table:
     return pa.table(columns).replace_schema_metadata(metadata)
 
 
-def _replace_atomically(out_dir: Path, name: str, write) -> Path:
-    final = out_dir / name
-    tmp = out_dir / f"{name}.tmp-{os.getpid()}"
-    try:
-        write(tmp)
-        os.replace(tmp, final)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return final
-
-
 def write_run(result: RunResult, out_dir: Path, resolved: dict) -> dict:
     """Write ``timeseries.parquet`` and ``summary.json`` into ``out_dir`` (created here, so
     that a run that never gets this far leaves nothing behind); return the summary."""
@@ -155,7 +121,6 @@ def write_run(result: RunResult, out_dir: Path, resolved: dict) -> dict:
     table = timeseries_table(result, resolved)
     summary = summarize(result, resolved)
     out_dir.mkdir(parents=True, exist_ok=True)
-    _replace_atomically(out_dir, TIMESERIES_FILE, lambda p: pq.write_table(table, p))
-    text = json.dumps(summary, indent=2, allow_nan=False) + "\n"
-    _replace_atomically(out_dir, SUMMARY_FILE, lambda p: p.write_text(text, encoding="utf-8"))
+    replace_atomically(out_dir / TIMESERIES_FILE, lambda p: pq.write_table(table, p))
+    atomic_write_text(out_dir / SUMMARY_FILE, json.dumps(summary, indent=2, allow_nan=False) + "\n")
     return summary

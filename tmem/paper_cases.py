@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .io.files import replace_atomically
 from .model import Scenario
 from .results import RunResult
 from .scenario import ScenarioError, load_scenario
@@ -38,7 +39,7 @@ from .scenario import ScenarioError, load_scenario
 __all__ = [
     "CSV_COLUMNS", "FIGURE_CASES", "GridError", "SweepPoint", "SweepRow", "build_grid",
     "case_voids", "daf_table", "figure_series", "n_between", "parse_cases", "parse_speeds",
-    "read_csv", "run_sweep", "sweep_rows", "write_csv", "write_outputs",
+    "record_sweep", "run_sweep", "sweep_rows", "write_csv", "write_outputs",
 ]
 
 FIGURE_CASES = (1, 2, 3, 4, 5, 6)  # the paper's Fig. 6
@@ -216,30 +217,16 @@ def sweep_rows(points: Sequence[SweepPoint], results: Sequence[RunResult]) -> li
 def write_csv(rows: Sequence[SweepRow], path: Path) -> None:
     """sweep.csv: one row per grid point, columns :data:`CSV_COLUMNS`; ``n_between`` is empty
     for case 1 (one void). Written to a temporary name and moved into place."""
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(CSV_COLUMNS)
-        for r in rows:
-            w.writerow([r.case, "" if r.n_between is None else r.n_between, f"{r.speed_kmh:g}",
-                        repr(r.max_contact_force_N), repr(r.static_wheel_load_N), repr(r.daf),
-                        repr(r.min_contact_force_N)])
-    tmp.replace(path)
+    def write(tmp: Path) -> None:
+        with tmp.open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(CSV_COLUMNS)
+            for r in rows:
+                w.writerow([r.case, "" if r.n_between is None else r.n_between,
+                            f"{r.speed_kmh:g}", repr(r.max_contact_force_N),
+                            repr(r.static_wheel_load_N), repr(r.daf), repr(r.min_contact_force_N)])
 
-
-def read_csv(path: Path) -> list[SweepRow]:
-    """Read back a sweep.csv written by :func:`write_csv`."""
-    rows = []
-    with Path(path).open(newline="") as fh:
-        for d in csv.DictReader(fh):
-            daf = float(d["daf"])
-            rows.append(SweepRow(
-                case=int(d["case"]), n_between=int(d["n_between"]) if d["n_between"] else None,
-                speed_kmh=float(d["speed_kmh"]),
-                max_contact_force_N=float(d["max_contact_force_N"]),
-                static_wheel_load_N=float(d["static_wheel_load_N"]), daf=daf,
-                min_contact_force_N=float(d["min_contact_force_N"]), diverged=math.isnan(daf)))
-    return rows
+    replace_atomically(path, write)
 
 
 def daf_table(rows: Sequence[SweepRow]) -> tuple[list[int], list[float], np.ndarray]:
@@ -267,7 +254,7 @@ def figure_series(points: Sequence[SweepPoint], results: Sequence[RunResult]) ->
 def write_outputs(out_dir: Path, points: Sequence[SweepPoint],
                   results: Sequence[RunResult]) -> tuple[list[SweepRow], list[Path]]:
     """Write sweep.csv and the figures into ``out_dir``; returns the rows and the files."""
-    from .plots import write_sweep_plots
+    from .io.plots import write_sweep_plots
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -279,3 +266,29 @@ def write_outputs(out_dir: Path, points: Sequence[SweepPoint],
     static = rows[0].static_wheel_load_N if rows else None
     files = write_sweep_plots(out_dir, cases, speeds, daf, series, fig_speed, static)
     return rows, [out_dir / "sweep.csv", *files]
+
+
+def record_sweep(points: Sequence, rows: Sequence, path: str | Path, *,
+                 every: int | None = None, spawn: bool = False) -> tuple[Path, list]:
+    """Re-run the grid points that the sweep's contact-force figure shows (``SweepPoint.
+    recorded``; without any, the three with the largest DAF) with every step recorded and
+    frames on, and write them with the DAF of every grid point (``rows``) to ``path``.
+    Returns (path, the re-run points)."""
+    from .io.recording import check_enabled, frame_every_for, write_recording
+    from .simulate import n_recorded, run_batch
+
+    check_enabled()
+    chosen = [p for p in points if p.recorded]
+    if not chosen:
+        daf = {(r.case, r.speed_kmh): r.daf for r in rows}
+        ranked = sorted((p for p in points if np.isfinite(daf[(p.case, p.speed_kmh)])),
+                        key=lambda p: -daf[(p.case, p.speed_kmh)])
+        chosen = ranked[:3]
+    scenarios = [dataclasses.replace(p.scenario, numerics=dataclasses.replace(
+        p.scenario.numerics, record_every=1)) for p in chosen]
+    frame_every = max((frame_every_for(n_recorded(sc), every) for sc in scenarios),
+                      default=1)
+    results = run_batch(scenarios, record=True, frame_every=frame_every) if chosen else []
+    names = [f"case_{p.case}_{p.speed_kmh:g}kmh".replace(".", "_") for p in chosen]
+    write_recording(results, path, names=names, every=every, spawn=spawn, sweep=rows)
+    return Path(path), chosen

@@ -44,7 +44,7 @@ import numpy as np
 from scipy.integrate import quad, quad_vec
 from scipy.optimize import minimize_scalar
 
-from .model import Rail
+from ..model import Rail
 
 __all__ = [
     "critical_speed",

@@ -1,0 +1,1 @@
+"""Closed forms and exact statics the simulator is verified against (``tmem verify``, tests)."""
