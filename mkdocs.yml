@@ -11,6 +11,7 @@ nav:
   - The ends of the moving segment: absorbing_ends.md
   - Reproducing the source paper: reproduction.md
   - Running on a cluster: cluster.md
+  - How tmem is built: architecture.md
   - API reference: api.md
 
 theme:

@@ -31,16 +31,16 @@ def _pow2(n: float) -> float:
 
 def estimate(sc: Scenario) -> Needs:
     """Steps and memory of a recorded run of ``sc``, as tmem.simulate would allocate them."""
+    from .engine.layout import LANES, n_channels
     from .vehicle import vehicle_system
 
     num = sc.numerics
     veh = vehicle_system(sc.vehicle)
-    step_len = sc.speed * num.dt  # [m]
-    steps = (num.run_in + num.passage) / step_len
-    rows = num.passage / step_len / num.record_every + 1.0
+    steps = (num.run_in + num.passage) / sc.step_length  # unrounded: may be huge
+    rows = sc.passage_steps / num.record_every + 1.0
     nw, nq = veh.n_wheels, veh.n_upper
     nv = _pow2(max(len(sc.voids), 8))
-    channels = int(3 * nw + 2 * nv + nq)
+    channels = n_channels(nw, nv, nq)
     wheelbase = float(max(veh.wheel_offsets, default=0.0))
     layers = 2.0 * num.absorbing_length if num.absorbing_rate > 0 else 0.0
     span = num.length_ahead + num.length_behind + wheelbase + layers  # the mesh [m]
@@ -48,7 +48,7 @@ def estimate(sc: Scenario) -> Needs:
     dofs = 2.0 * nodes
     slots = span / sc.track.sleeper_spacing + 4.0 \
         if sc.track.has_sleepers else 0.0
-    lanes = 4  # tmem.engine.layout.LANES: a single run fills one lane group
+    lanes = LANES  # a single run fills one lane group
     engine = lanes * _pow2(rows) * channels * 8.0
     series = 3.0 * rows * channels * 8.0  # RunResult arrays and the Parquet table
     static = 2.0 * (dofs + 2.0 * slots) ** 2 * 8.0  # dense static system and its factor

@@ -353,7 +353,7 @@ def finalize(out: Path, spec: MonteCarloSpec, meta: dict) -> dict:
     """Merge the batch files into samples.parquet, compute the summary, write summary.json
     and the plots. Works on a partial run (covers the batches on disk)."""
     from .io.plots import write_plots
-    from .stats import summarize
+    from .stats import default_band_edges, summarize
 
     files = sorted((out / "batches").glob("batch_*.parquet"))
     tables = [pq.read_table(f).replace_schema_metadata(None) for f in files
@@ -377,10 +377,7 @@ def finalize(out: Path, spec: MonteCarloSpec, meta: dict) -> dict:
         summary["diverged_sample_ids"] = [int(i) for i in
                                           np.asarray(table.column("sample_id").to_numpy())[~ok]]
         if ok.any():
-            w = spec.speed_band_width_kmh
-            edges = np.arange(np.floor(speed.min() / w) * w, np.ceil(speed.max() / w) * w + w, w)
-            if len(edges) < 2:
-                edges = np.array([edges[0], edges[0] + w])
+            edges = default_band_edges(speed, spec.speed_band_width_kmh)
             stats = summarize(daf, speed, lost, thresholds=spec.thresholds,
                               band_edges_kmh=edges, sample_id=ids)
             summary.update(stats)

@@ -101,9 +101,8 @@ def build_instance(sc: Scenario, vehicle: VehicleSystem | None = None) -> Instan
     bands = _rail_bands(sc.track.rail, mesh)
     speed = sc.speed
     s_init = num.start - num.run_in
-    step_len = speed * num.dt
-    n_total = int(round((num.run_in + num.passage) / step_len))
-    rec_start = max(1, int(round(num.run_in / step_len)))  # row 0 = state after this step
+    n_total = sc.n_steps
+    rec_start = sc.first_recorded_step  # row 0 = state after this step
     slots = n_slots(sc.track, mesh.r_front - mesh.r_rear)
     inst = Instance(
         scenario=sc, mesh=mesh, bands=bands, vehicle=veh, speed=speed, s_init=s_init,

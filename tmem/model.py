@@ -188,3 +188,25 @@ class Scenario:
     irregularity: Irregularity = field(default_factory=Irregularity)
     voids: tuple[Void, ...] = ()
     numerics: Numerics = field(default_factory=Numerics)
+
+    # derived quantities of the run, one definition each
+    @property
+    def step_length(self) -> float:
+        """[m] the train travels per time step: V dt."""
+        return self.speed * self.numerics.dt
+
+    @property
+    def passage_steps(self) -> float:
+        """Steps in the recorded passage, passage_m / (V dt) (not rounded)."""
+        return self.numerics.passage / self.step_length
+
+    @property
+    def n_steps(self) -> int:
+        """Steps of the whole run (run-in and passage)."""
+        num = self.numerics
+        return int(round((num.run_in + num.passage) / self.step_length))
+
+    @property
+    def first_recorded_step(self) -> int:
+        """The step after which the passage starts (statistics and the first recorded row)."""
+        return max(1, int(round(self.numerics.run_in / self.step_length)))

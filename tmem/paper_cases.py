@@ -165,10 +165,8 @@ def build_grid(path: Path, cases: Sequence[int], speeds_kmh: Sequence[float],
                 raise
             recorded = figure and case in FIGURE_CASES and math.isclose(v, figure_speed_kmh)
             num = sc.numerics
-            step = sc.speed * num.dt  # [m] of travel per step
-            n_passage = num.passage / step
-            every = (max(1, round(FIGURE_SAMPLE_M / step)) if recorded
-                     else max(1, int(n_passage // 2)))  # statistics only: a few rows
+            every = (max(1, round(FIGURE_SAMPLE_M / sc.step_length)) if recorded
+                     else max(1, int(sc.passage_steps // 2)))  # statistics only: a few rows
             sc = dataclasses.replace(sc, numerics=dataclasses.replace(num, record_every=every))
             points.append(SweepPoint(case, float(v), sc, recorded))
     return points

@@ -525,7 +525,7 @@ def _cross_check(sc: Scenario, speed_key: str, fail, data: dict) -> None:
         raise fail(_written(data, fail, "numerics.passage_m", "numerics.record_every", "numerics.dt_s",
                             speed_key, "numerics.run_in_m", "numerics.element_length_m"), problem)
 
-    n_passage = num.passage / (sc.speed * num.dt)  # steps in the recorded passage
+    n_passage = sc.passage_steps
     if not num.record_every < n_passage:
         raise fail(
             _written(data, fail, "numerics.record_every", "numerics.passage_m", "numerics.dt_s"),
