@@ -1,3 +1,29 @@
-"""tmem: moving-element ensemble simulator of train-track dynamics over hanging sleepers."""
+"""tmem: moving-element ensemble simulator of train-track dynamics over hanging sleepers.
+
+The Python interface (``tmem.api``)::
+
+    import tmem
+
+    result = tmem.run("paper_4_2_case4", speed_kmh=300)   # one case, as `tmem run`
+    result.daf, result.peak, result.to_pandas()
+    mc = tmem.montecarlo(samples=200, seed=7)             # as `tmem montecarlo`
+    mc.samples, mc.summary
+"""
 
 __version__ = "0.1.0"
+
+from .api import (  # noqa: E402  (after __version__: the modules below read it)
+    MonteCarloResult,
+    Peak,
+    Result,
+    ScenarioError,
+    bundled_scenarios,
+    load,
+    montecarlo,
+    record,
+    run,
+    run_many,
+)
+
+__all__ = ["load", "run", "run_many", "montecarlo", "record", "Result", "Peak",
+           "MonteCarloResult", "ScenarioError", "bundled_scenarios", "__version__"]

@@ -1,0 +1,509 @@
+"""The Python interface: load a scenario, run it, run many at once, run a Monte Carlo
+ensemble, record a run for Rerun.
+
+Each function goes through the same code as the matching command, so it gives the same
+numbers, bit for bit:
+
+=================================  ====================================================
+``tmem.load(path, **overrides)``   scenario loading and validation (``--set`` overrides)
+``tmem.run(scenario, ...)``        ``tmem run``: one instance
+``tmem.run_many([...], ...)``      one batch of instances (``tmem.simulate.run_batch``)
+``tmem.montecarlo(...)``           ``tmem montecarlo``: samples and DAF statistics
+``tmem.record(result, path)``      ``tmem run --rerun``: a Rerun recording
+=================================  ====================================================
+
+Overrides are keyword arguments named like the scenario's keys; a dotted or indexed key
+goes in a dict: ``tmem.load("paper_4_2_case4", speed_kmh=300, **{"track.self_weight": True,
+"voids[1].gap_m": 1e-3})``. Each becomes the ``--set key=value`` string of the command line
+(:func:`override_strings`), so it is validated exactly like one, and an invalid value raises
+:class:`tmem.scenario.ScenarioError` naming the key.
+
+A scenario is a file path or the name of a bundled scenario (:func:`bundled_scenarios`:
+``"paper_4_2_case4"``, ``"montecarlo_default"``, ...). Units are SI (the speed also in
+km/h where the key says so); displacements and forces are positive downward, a positive
+contact force is compression.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import tempfile
+import weakref
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from os import PathLike
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, NamedTuple
+
+import numpy as np
+
+from .model import Scenario
+from .results import RunResult
+from .scenario import ScenarioError, bundled_path, load_scenario
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+__all__ = ["load", "run", "run_many", "montecarlo", "record", "Result", "Peak",
+           "MonteCarloResult", "bundled_scenarios", "override_strings", "toml_literal",
+           "ScenarioError"]
+
+ScenarioLike = Scenario | str | PathLike
+
+# ------------------------------------------------------------------------------ overrides
+
+_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def toml_literal(value: Any) -> str:
+    """``value`` as a TOML value literal, as ``--set key=value`` reads it.
+
+    bool -> ``true``/``false``; int; float (shortest repr that reads back to the same
+    double; ``inf``, ``-inf``, ``nan``); str -> a quoted basic string; list or tuple -> an
+    array; dict -> an inline table. NumPy scalars and arrays are taken as their Python
+    values, paths as strings. Raises TypeError for anything else (``None``: TOML has no
+    null).
+    """
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    elif isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, PathLike):
+        value = str(Path(value))
+    if isinstance(value, str):
+        # JSON's string escapes are TOML's basic-string escapes; non-ASCII stays as it is
+        return json.dumps(value, ensure_ascii=False)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(toml_literal(v) for v in value) + "]"
+    if isinstance(value, Mapping):
+        items = []
+        for k, v in value.items():
+            key = str(k)
+            items.append(f"{key if _BARE_KEY.match(key) else toml_literal(key)} = {toml_literal(v)}")
+        return "{" + ", ".join(items) + "}"
+    if value is None:
+        raise TypeError("None has no TOML value (TOML has no null): leave the key out")
+    raise TypeError(f"cannot write a {type(value).__name__} as a TOML value: {value!r}")
+
+
+def override_strings(overrides: Mapping[str, Any]) -> list[str]:
+    """The ``--set`` strings of keyword overrides: ``{"track.self_weight": True,
+    "speed_kmh": 300}`` -> ``["track.self_weight=true", "speed_kmh=300"]`` (in the given
+    order; a later key wins over an earlier one, as on the command line)."""
+    out = []
+    for key, value in overrides.items():
+        try:
+            out.append(f"{key}={toml_literal(value)}")
+        except TypeError as exc:
+            raise TypeError(f"override {key}: {exc}") from None
+    return out
+
+
+# ------------------------------------------------------------------------------ scenarios
+
+
+def bundled_scenarios() -> list[str]:
+    """Names of the scenarios shipped with tmem (``tmem.load(name)`` takes them)."""
+    folder = bundled_path("montecarlo_default.toml").parent
+    return sorted(p.stem for p in folder.glob("*.toml"))
+
+
+def _scenario_path(source: str | PathLike) -> Path:
+    """A scenario file: ``source`` itself when it exists or names a folder, else the bundled
+    scenario of that name (with or without ``.toml``)."""
+    path = Path(source)
+    if path.exists() or len(path.parts) != 1:
+        return path  # load_scenario says what is wrong with a path that does not work
+    for name in (path.name, path.name + ".toml"):
+        candidate = bundled_path(name)
+        if candidate.is_file():
+            return candidate
+    raise ScenarioError("<file>", "no such scenario file, nor a bundled scenario of that name "
+                        f"(bundled: {', '.join(bundled_scenarios())})", str(source))
+
+
+@dataclass(frozen=True)
+class _Origin:
+    """Where a scenario returned by :func:`load` came from (to apply further overrides) and
+    its resolved dict (what the outputs record)."""
+
+    path: Path
+    overrides: tuple[str, ...]
+    resolved: dict
+
+
+# id(scenario) -> origin, for the scenarios load() returned; dropped with the scenario
+_ORIGINS: dict[int, _Origin] = {}
+
+
+def _remember(scenario: Scenario, origin: _Origin) -> None:
+    _ORIGINS[id(scenario)] = origin
+    weakref.finalize(scenario, _ORIGINS.pop, id(scenario), None)
+
+
+def _load(path: Path, overrides: Sequence[str]) -> tuple[Scenario, dict]:
+    scenario, resolved = load_scenario(path, overrides)
+    _remember(scenario, _Origin(path, tuple(overrides), resolved))
+    return scenario, resolved
+
+
+def _model_dict(scenario: Scenario) -> dict:
+    """What the outputs record for a scenario not read from a file: the model's fields
+    (tmem.model names, SI units)."""
+    return {"name": scenario.name, "speed_kmh": scenario.speed * 3.6,
+            "speed_mps": scenario.speed, "model": asdict(scenario)}
+
+
+def _prepare(item: ScenarioLike, overrides: Mapping[str, Any]) -> tuple[Scenario, dict]:
+    """(model, resolved dict) of a scenario, path or bundled name, with ``overrides``."""
+    sets = override_strings(overrides)
+    if isinstance(item, Scenario):
+        origin = _ORIGINS.get(id(item))
+        if origin is None:
+            if sets:
+                raise TypeError("overrides need the scenario's file: pass its path, or a "
+                                "scenario returned by tmem.load")
+            return item, _model_dict(item)
+        if not sets:
+            return item, origin.resolved
+        return _load(origin.path, origin.overrides + tuple(sets))
+    return _load(_scenario_path(item), sets)
+
+
+def load(path: str | PathLike, **overrides: Any) -> Scenario:
+    """Load and validate a scenario file, or a bundled scenario by name.
+
+    Parameters
+    ----------
+    path
+        A TOML file (see ``scenarios/``) or a bundled scenario's name
+        (``"paper_4_2_case4"``; :func:`bundled_scenarios`).
+    **overrides
+        Scenario keys to change, as ``tmem run --set key=value`` does: ``speed_kmh=300``,
+        ``**{"track.self_weight": True, "numerics.dt_s": 4e-5}``.
+
+    Returns
+    -------
+    tmem.model.Scenario
+        The validated model (SI units: ``speed`` in m/s). :func:`run` also knows the
+        resolved scenario it came from (the file's keys, every default filled), which the
+        outputs record, and takes further overrides for it.
+
+    Raises
+    ------
+    tmem.scenario.ScenarioError
+        An invalid scenario or override; it names the key, and the file and line (or
+        ``--set`` for an override).
+    """
+    return _load(_scenario_path(path), override_strings(overrides))[0]
+
+
+# ------------------------------------------------------------------------------ one run
+
+
+class Peak(NamedTuple):
+    """Where and when the largest recorded contact force occurs."""
+
+    wheel: int
+    """Which wheel, 1-based, front to rear."""
+    position_m: float
+    """x of that wheel along the track [m] (sleeper i at x = i * sleeper spacing)."""
+    front_wheel_position_m: float
+    """x of the front wheel at that moment [m] (``RunResult.position``)."""
+    time_s: float
+    """Time since the start of the run [s]."""
+    contact_force_N: float
+    """The contact force there [N]."""
+
+
+class Result:
+    """One simulated instance: the engine's :class:`tmem.results.RunResult` (``raw``) and
+    the resolved scenario it ran (``resolved``), with the outputs of ``tmem run``.
+
+    Attributes not defined here are the RunResult's: ``result.t`` [s], ``result.position``
+    [m], ``result.contact_force`` (shape (n_rec, n_wheels) [N]), ``result.diverged``, ...
+    Note that :attr:`daf` and :attr:`max_contact_force` are the overall values here (max
+    over the wheels); the per-wheel arrays are :attr:`daf_per_wheel` and
+    :attr:`max_contact_force_per_wheel` (or ``result.raw.daf``).
+    """
+
+    def __init__(self, raw: RunResult, resolved: dict):
+        self.raw = raw
+        """tmem.results.RunResult: the series and passage statistics."""
+        self.resolved = resolved
+        """dict: the resolved scenario (file keys, defaults filled) the outputs record."""
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("__") or name in ("raw", "resolved"):
+            raise AttributeError(name)
+        return getattr(self.raw, name)
+
+    def __repr__(self) -> str:
+        daf = "diverged" if self.raw.diverged else f"daf={self.daf:.4f}"
+        return f"<tmem.Result {self.raw.scenario.name!r} at {self.raw.scenario.speed * 3.6:g} km/h: {daf}>"
+
+    @property
+    def scenario(self) -> Scenario:
+        """The model that was simulated."""
+        return self.raw.scenario
+
+    @property
+    def daf(self) -> float:
+        """Dynamic amplification factor: the largest contact force of any wheel over the
+        passage divided by the static wheel load (NaN if the solution diverged)."""
+        return math.nan if self.raw.diverged else float(np.max(self.raw.daf))
+
+    @property
+    def daf_per_wheel(self) -> np.ndarray:
+        """DAF of each wheel, shape (n_wheels,), front to rear (NaN if diverged)."""
+        daf = np.asarray(self.raw.daf, dtype=float)
+        return np.full_like(daf, np.nan) if self.raw.diverged else daf
+
+    @property
+    def max_contact_force(self) -> float:
+        """Largest contact force of any wheel over the passage [N], over every time step
+        (not only the recorded ones; NaN if diverged)."""
+        return math.nan if self.raw.diverged else float(np.max(self.raw.max_contact_force))
+
+    @property
+    def max_contact_force_per_wheel(self) -> np.ndarray:
+        """Largest contact force of each wheel, shape (n_wheels,) [N] (NaN if diverged)."""
+        f = np.asarray(self.raw.max_contact_force, dtype=float)
+        return np.full_like(f, np.nan) if self.raw.diverged else f
+
+    @property
+    def static_wheel_load(self) -> float:
+        """Contact force of the front wheel in static equilibrium [N] (the DAF's
+        denominator; per wheel: ``raw.static_wheel_load``)."""
+        return float(self.raw.static_wheel_load[0])
+
+    @property
+    def peak(self) -> Peak | None:
+        """Wheel, position and time of the largest *recorded* contact force (None if the
+        solution diverged or nothing was recorded). With ``numerics.record_every > 1`` its
+        force may be below :attr:`max_contact_force`, which covers every step."""
+        force = np.asarray(self.raw.contact_force, dtype=float)
+        if self.raw.diverged or force.size == 0 or not np.isfinite(force).any():
+            return None
+        row, wheel = np.unravel_index(int(np.nanargmax(force)), force.shape)
+        front = float(self.raw.position[row])
+        from .vehicle import vehicle_system
+
+        offsets = vehicle_system(self.raw.scenario.vehicle).wheel_offsets
+        at = front - float(offsets[wheel]) if len(offsets) == force.shape[1] else math.nan
+        return Peak(wheel=int(wheel) + 1, position_m=at, front_wheel_position_m=front,
+                    time_s=float(self.raw.t[row]), contact_force_N=float(force[row, wheel]))
+
+    def to_pandas(self) -> pd.DataFrame:
+        """The recorded series, one row per recorded step: the columns of
+        ``timeseries.parquet`` (``t_s``, ``position_m``, ``contact_force_N_w1``, ...;
+        see ``tmem.outputs``), SI units, downward positive."""
+        from .outputs import timeseries_table
+
+        return timeseries_table(self.raw, self.resolved).to_pandas()
+
+    def summary(self) -> dict:
+        """What ``summary.json`` of ``tmem run`` holds (JSON types; NaN as None): static
+        wheel loads [N], contact-force extremes [N], DAF overall and per wheel, contact
+        loss, rail and void-sleeper extremes [m], divergence, metadata."""
+        from .outputs import summarize
+
+        return summarize(self.raw, self.resolved)
+
+    def write(self, out: str | PathLike, *, overwrite: bool = False) -> dict:
+        """Write ``timeseries.parquet`` and ``summary.json`` into the folder ``out``, as
+        ``tmem run --out`` does (the same rules: ``out`` missing or empty, or holding a
+        previous run's outputs with ``overwrite``). Returns the summary.
+
+        Raises tmem.outdir.OutDirError for a folder that cannot be used (nothing written).
+        """
+        from .outdir import OutDirLock, check_out_dir, remove_outputs
+        from .outputs import write_run
+
+        out = Path(out)
+        check_out_dir(out, "run", overwrite=overwrite)
+        with OutDirLock(out):
+            if overwrite:
+                remove_outputs(out, "run")
+            return write_run(self.raw, out, self.resolved)
+
+
+def _frame_every(scenarios: Sequence[Scenario], frames: bool, frame_every: int | None) -> int:
+    if frame_every is not None:
+        if frame_every < 1:
+            raise ValueError(f"frame_every must be >= 1, got {frame_every}")
+        return int(frame_every)
+    if not frames:
+        return 0
+    from .recording import frame_every_for
+
+    return max(frame_every_for(sc) for sc in scenarios)
+
+
+def run(scenario: ScenarioLike, *, frames: bool = False, frame_every: int | None = None,
+        **overrides: Any) -> Result:
+    """Simulate one instance, as ``tmem run`` does.
+
+    Parameters
+    ----------
+    scenario
+        A scenario from :func:`load`, a file path or a bundled scenario's name.
+    frames
+        Also keep snapshots of the whole segment for a 3-D recording (:func:`record`): at
+        most 1000 over the passage (``tmem run --rerun``'s default).
+    frame_every
+        Keep a snapshot every ``frame_every`` recorded steps instead (implies frames).
+    **overrides
+        Scenario keys to change (see :func:`load`).
+
+    Returns
+    -------
+    Result
+    """
+    model, resolved = _prepare(scenario, overrides)
+    from .simulate import run as simulate_run
+
+    return Result(simulate_run(model, frame_every=_frame_every([model], frames, frame_every)),
+                  resolved)
+
+
+def run_many(scenarios: Iterable[ScenarioLike], *, frames: bool = False,
+             frame_every: int | None = None,
+             progress: Callable[[int, int], None] | None = None,
+             **overrides: Any) -> list[Result]:
+    """Simulate many instances in Taichi batches (``tmem.simulate.run_batch``): results
+    in input order, each the same as :func:`run` of it alone.
+
+    ``overrides`` apply to every scenario. ``progress(done, total)`` hears the
+    instance-steps done between kernel chunks. ``frames`` and ``frame_every`` as in
+    :func:`run` (``frames``: the decimation that keeps at most 1000 frames of the longest).
+    """
+    prepared = [_prepare(item, overrides) for item in scenarios]
+    models = [m for m, _ in prepared]
+    from .simulate import run_batch
+
+    raws = run_batch(models, progress=progress,
+                     frame_every=_frame_every(models, frames, frame_every))
+    return [Result(raw, resolved) for raw, (_, resolved) in zip(raws, prepared)]
+
+
+# ------------------------------------------------------------------------------ ensembles
+
+
+@dataclass
+class MonteCarloResult:
+    """A Monte Carlo run: one row per sample and the DAF statistics."""
+
+    samples: pd.DataFrame = field(repr=False)
+    """What ``samples.parquet`` holds, sorted by ``sample_id``: speed [km/h], void pattern
+    (sleepers, gaps [m], support losses), tensionless flag, forces [N], DAF, contact loss,
+    extremes [m] and ``status`` (``"ok"`` or ``"diverged"``; a diverged sample's numbers are
+    NaN)."""
+    summary: dict
+    """What ``summary.json`` holds (JSON types): mean, percentiles with confidence
+    intervals, exceedance probabilities, per speed band, ... (``tmem.stats.summarize``) and
+    the run's metadata."""
+    out: Path | None = None
+    """The output folder, if one was written."""
+
+    @property
+    def daf(self) -> np.ndarray:
+        """DAF of the samples that did not diverge, shape (n_ok,)."""
+        ok = self.samples["status"] == "ok"
+        return self.samples.loc[ok, "daf"].to_numpy(dtype=float)
+
+
+def _campaign(path: Path, sets: list[str], folder: Path, overwrite: bool,
+              progress: Callable[[int, int], None] | None) -> tuple[pd.DataFrame, dict]:
+    """``tmem montecarlo --out folder``: the same three steps (tmem.campaign)."""
+    import warnings
+
+    import pyarrow.parquet as pq
+
+    from .campaign import finalize, prepare, run as run_campaign
+    from .outdir import OutDirLock
+
+    base, spec, resolved, meta = prepare(path, sets, folder, False, overwrite)
+    with OutDirLock(folder):
+        run_campaign(base, spec, resolved, meta, folder, progress=progress,
+                     overwrite=overwrite, report=lambda m: warnings.warn(m, stacklevel=3))
+        finalize(folder, spec, meta)
+    samples = pq.read_table(folder / "samples.parquet").to_pandas()
+    summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+    return samples, summary
+
+
+def montecarlo(path: str | PathLike | None = None, samples: int | None = None,
+               seed: int | None = None, out: str | PathLike | None = None, *,
+               batch_size: int | None = None, overwrite: bool = False,
+               progress: Callable[[int, int], None] | None = None,
+               **overrides: Any) -> MonteCarloResult:
+    """DAF statistics over random void patterns and speeds, as ``tmem montecarlo`` does.
+
+    Parameters
+    ----------
+    path
+        A Monte Carlo scenario (a file with a ``[montecarlo]`` table, or a bundled name);
+        default: the bundled ``montecarlo_default``.
+    samples, seed, batch_size
+        ``--samples``, ``--seed``, ``--batch`` (default: the scenario's).
+    out
+        Also write the command's folder there (``samples.parquet``, ``summary.json``,
+        plots, ``batches/``, ``run.json``; the same rules as ``--out``, ``overwrite`` as
+        ``--overwrite``). Without it nothing is left on disk.
+    progress
+        ``progress(samples_done, samples_total)``.
+    **overrides
+        Scenario keys to change (see :func:`load`), e.g.
+        ``**{"montecarlo.voids.gap_m.median": 1e-3}``.
+
+    Returns
+    -------
+    MonteCarloResult
+        A sample depends only on the seed and its id, so the samples are those of the
+        command with the same arguments, bit for bit.
+    """
+    path = _scenario_path("montecarlo_default" if path is None else path)
+    sets = override_strings(overrides)
+    for flag, value in (("samples", samples), ("seed", seed), ("batch_size", batch_size)):
+        if value is not None:
+            sets.append(f"montecarlo.{flag}={toml_literal(value)}")
+    if out is not None:
+        table, summary = _campaign(path, sets, Path(out), overwrite, progress)
+        return MonteCarloResult(table, summary, Path(out))
+    with tempfile.TemporaryDirectory(prefix="tmem-montecarlo-") as tmp:
+        table, summary = _campaign(path, sets, Path(tmp) / "out", False, progress)
+    return MonteCarloResult(table, summary, None)
+
+
+# ------------------------------------------------------------------------------ recordings
+
+
+def record(result: Result | RunResult | Sequence[Result | RunResult], path: str | PathLike,
+           **kw: Any) -> Path:
+    """Write a Rerun recording (``.rrd``) of one result or several (one tab each), as
+    ``tmem run --rerun`` does (``tmem.recording.write_recording``: keyword arguments
+    ``names``, ``every``, ``scale``, ``spawn``, ...).
+
+    The 3-D view shows the computed segment when the result carries frames
+    (``tmem.run(..., frames=True)`` or ``frame_every=k``); without them it falls back to a
+    fitted rail line and sleepers at rest, and says so. Returns the path.
+    """
+    from .recording import write_recording
+
+    many = not isinstance(result, (Result, RunResult))
+    items = list(result) if many else [result]
+    raws = [r.raw if isinstance(r, Result) else r for r in items]
+    return write_recording(raws if many else raws[0], Path(path), **kw)
