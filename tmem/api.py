@@ -4,24 +4,24 @@ ensemble, record a run for Rerun.
 Each function goes through the same code as the matching command, so it gives the same
 numbers, bit for bit:
 
-=================================  ====================================================
-``tmem.load(path, **overrides)``   scenario loading and validation (``--set`` overrides)
-``tmem.run(scenario, ...)``        ``tmem run``: one instance
-``tmem.run_many([...], ...)``      one batch of instances (``tmem.simulate.run_batch``)
-``tmem.montecarlo(...)``           ``tmem montecarlo``: samples and DAF statistics
-``tmem.record(result, path)``      ``tmem run --rerun``: a Rerun recording
-=================================  ====================================================
+| function | what it does |
+| --- | --- |
+| `tmem.load(path, **overrides)` | scenario loading and validation (`--set` overrides) |
+| `tmem.run(scenario, ...)` | `tmem run`: one instance |
+| `tmem.run_many([...], ...)` | one batch of instances (`tmem.simulate.run_batch`) |
+| `tmem.montecarlo(...)` | `tmem montecarlo`: samples and DAF statistics |
+| `tmem.record(result, path)` | `tmem run --rerun`: a Rerun recording |
 
 Overrides are keyword arguments named like the scenario's keys; a dotted or indexed key
-goes in a dict: ``tmem.load("paper_4_2_case4", speed_kmh=300, **{"track.self_weight": True,
-"voids[1].gap_m": 1e-3})``. Each becomes the ``--set key=value`` string of the command line
-(:func:`override_strings`), so it is validated exactly like one, and an invalid value raises
-:class:`tmem.scenario.ScenarioError` naming the key.
+goes in a dict: `tmem.load("paper_4_2_case4", speed_kmh=300, **{"track.self_weight": True,
+"voids[1].gap_m": 1e-3})`. Each becomes the `--set key=value` string of the command line
+(`override_strings`), so it is validated exactly like one, and an invalid value raises
+`tmem.scenario.ScenarioError` naming the key.
 
-A scenario is a file path or the name of a bundled scenario (:func:`bundled_scenarios`:
-``"paper_4_2_case4"``, ``"montecarlo_default"``, ...). Units are SI (the speed also in
-km/h where the key says so); displacements and forces are positive downward, a positive
-contact force is compression.
+A scenario is a file path or the name of a bundled scenario (`bundled_scenarios()`:
+`"paper_4_2_case4"`, `"montecarlo_default"`, ...). Units are SI (the speed also in km/h
+where the key says so); displacements and forces are positive downward, a positive contact
+force is compression.
 """
 
 from __future__ import annotations
@@ -136,7 +136,7 @@ def _scenario_path(source: str | PathLike) -> Path:
 
 @dataclass(frozen=True)
 class _Origin:
-    """Where a scenario returned by :func:`load` came from (to apply further overrides) and
+    """Where a scenario returned by `load` came from (to apply further overrides) and
     its resolved dict (what the outputs record)."""
 
     path: Path
@@ -189,7 +189,7 @@ def load(path: str | PathLike, **overrides: Any) -> Scenario:
     ----------
     path
         A TOML file (see ``scenarios/``) or a bundled scenario's name
-        (``"paper_4_2_case4"``; :func:`bundled_scenarios`).
+        (``"paper_4_2_case4"``; `bundled_scenarios`).
     **overrides
         Scenario keys to change, as ``tmem run --set key=value`` does: ``speed_kmh=300``,
         ``**{"track.self_weight": True, "numerics.dt_s": 4e-5}``.
@@ -197,7 +197,7 @@ def load(path: str | PathLike, **overrides: Any) -> Scenario:
     Returns
     -------
     tmem.model.Scenario
-        The validated model (SI units: ``speed`` in m/s). :func:`run` also knows the
+        The validated model (SI units: ``speed`` in m/s). `run` also knows the
         resolved scenario it came from (the file's keys, every default filled), which the
         outputs record, and takes further overrides for it.
 
@@ -229,21 +229,24 @@ class Peak(NamedTuple):
 
 
 class Result:
-    """One simulated instance: the engine's :class:`tmem.results.RunResult` (``raw``) and
+    """One simulated instance: the engine's `tmem.results.RunResult` (`raw`) and
     the resolved scenario it ran (``resolved``), with the outputs of ``tmem run``.
 
     Attributes not defined here are the RunResult's: ``result.t`` [s], ``result.position``
     [m], ``result.contact_force`` (shape (n_rec, n_wheels) [N]), ``result.diverged``, ...
-    Note that :attr:`daf` and :attr:`max_contact_force` are the overall values here (max
-    over the wheels); the per-wheel arrays are :attr:`daf_per_wheel` and
-    :attr:`max_contact_force_per_wheel` (or ``result.raw.daf``).
+    Note that `daf` and `max_contact_force` are the overall values here (max over the
+    wheels); the per-wheel arrays are `daf_per_wheel` and `max_contact_force_per_wheel`
+    (or ``result.raw.daf``).
     """
+
+    raw: RunResult
+    """The engine's result: series and passage statistics (tmem.results)."""
+    resolved: dict
+    """The resolved scenario (the file's keys, every default filled) the outputs record."""
 
     def __init__(self, raw: RunResult, resolved: dict):
         self.raw = raw
-        """tmem.results.RunResult: the series and passage statistics."""
         self.resolved = resolved
-        """dict: the resolved scenario (file keys, defaults filled) the outputs record."""
 
     def __getattr__(self, name: str) -> Any:
         if name.startswith("__") or name in ("raw", "resolved"):
@@ -293,7 +296,7 @@ class Result:
     def peak(self) -> Peak | None:
         """Wheel, position and time of the largest *recorded* contact force (None if the
         solution diverged or nothing was recorded). With ``numerics.record_every > 1`` its
-        force may be below :attr:`max_contact_force`, which covers every step."""
+        force may be below `max_contact_force`, which covers every step."""
         force = np.asarray(self.raw.contact_force, dtype=float)
         if self.raw.diverged or force.size == 0 or not np.isfinite(force).any():
             return None
@@ -359,14 +362,14 @@ def run(scenario: ScenarioLike, *, frames: bool = False, frame_every: int | None
     Parameters
     ----------
     scenario
-        A scenario from :func:`load`, a file path or a bundled scenario's name.
+        A scenario from `load`, a file path or a bundled scenario's name.
     frames
-        Also keep snapshots of the whole segment for a 3-D recording (:func:`record`): at
+        Also keep snapshots of the whole segment for a 3-D recording (`record`): at
         most 1000 over the passage (``tmem run --rerun``'s default).
     frame_every
         Keep a snapshot every ``frame_every`` recorded steps instead (implies frames).
     **overrides
-        Scenario keys to change (see :func:`load`).
+        Scenario keys to change (see `load`).
 
     Returns
     -------
@@ -384,11 +387,11 @@ def run_many(scenarios: Iterable[ScenarioLike], *, frames: bool = False,
              progress: Callable[[int, int], None] | None = None,
              **overrides: Any) -> list[Result]:
     """Simulate many instances in Taichi batches (``tmem.simulate.run_batch``): results
-    in input order, each the same as :func:`run` of it alone.
+    in input order, each the same as `run` of it alone.
 
     ``overrides`` apply to every scenario. ``progress(done, total)`` hears the
     instance-steps done between kernel chunks. ``frames`` and ``frame_every`` as in
-    :func:`run` (``frames``: the decimation that keeps at most 1000 frames of the longest).
+    `run` (``frames``: the decimation that keeps at most 1000 frames of the longest).
     """
     prepared = [_prepare(item, overrides) for item in scenarios]
     models = [m for m, _ in prepared]
@@ -411,12 +414,19 @@ class MonteCarloResult:
     (sleepers, gaps [m], support losses), tensionless flag, forces [N], DAF, contact loss,
     extremes [m] and ``status`` (``"ok"`` or ``"diverged"``; a diverged sample's numbers are
     NaN)."""
-    summary: dict
+    summary: dict = field(repr=False)
     """What ``summary.json`` holds (JSON types): mean, percentiles with confidence
     intervals, exceedance probabilities, per speed band, ... (``tmem.stats.summarize``) and
     the run's metadata."""
     out: Path | None = None
     """The output folder, if one was written."""
+
+    def __repr__(self) -> str:
+        mean = self.summary.get("mean")
+        where = f", written to {self.out}" if self.out is not None else ""
+        stat = f"mean DAF {mean:.4f}" if isinstance(mean, float) else "no statistics"
+        return (f"<tmem.MonteCarloResult: {len(self.samples)} samples "
+                f"({self.summary.get('diverged', 0)} diverged), {stat}{where}>")
 
     @property
     def daf(self) -> np.ndarray:
@@ -466,7 +476,7 @@ def montecarlo(path: str | PathLike | None = None, samples: int | None = None,
     progress
         ``progress(samples_done, samples_total)``.
     **overrides
-        Scenario keys to change (see :func:`load`), e.g.
+        Scenario keys to change (see `load`), e.g.
         ``**{"montecarlo.voids.gap_m.median": 1e-3}``.
 
     Returns
