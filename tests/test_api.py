@@ -166,7 +166,8 @@ def test_run_daf_is_the_cli_daf(case4):
     assert _bits(result.daf_per_wheel) == _bits(cli["daf_per_wheel"])
     assert result.max_contact_force == cli["max_contact_force_N"]
     assert result.static_wheel_load == cli["static_wheel_load_N"]
-    assert result.daf == max(result.daf_per_wheel) == result.max_contact_force / result.static_wheel_load
+    assert result.daf == max(result.daf_per_wheel) == \
+        result.max_contact_force / result.static_wheel_load
     assert _without_wall_time(result.summary()) == _without_wall_time(cli)
     assert result.resolved["numerics"]["element_length_m"] == 0.5
     assert 1.0 < result.daf < 2.0  # two hanging sleepers amplify the static load

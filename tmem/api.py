@@ -91,7 +91,8 @@ def toml_literal(value: Any) -> str:
         items = []
         for k, v in value.items():
             key = str(k)
-            items.append(f"{key if _BARE_KEY.match(key) else toml_literal(key)} = {toml_literal(v)}")
+            name = key if _BARE_KEY.match(key) else toml_literal(key)
+            items.append(f"{name} = {toml_literal(v)}")
         return "{" + ", ".join(items) + "}"
     if value is None:
         raise TypeError("None has no TOML value (TOML has no null): leave the key out")
@@ -255,7 +256,8 @@ class Result:
 
     def __repr__(self) -> str:
         daf = "diverged" if self.raw.diverged else f"daf={self.daf:.4f}"
-        return f"<tmem.Result {self.raw.scenario.name!r} at {self.raw.scenario.speed * 3.6:g} km/h: {daf}>"
+        sc = self.raw.scenario
+        return f"<tmem.Result {sc.name!r} at {sc.speed * 3.6:g} km/h: {daf}>"
 
     @property
     def scenario(self) -> Scenario:
