@@ -30,7 +30,7 @@ from tmem.api import _prepare, override_strings, toml_literal
 from tmem.campaign import CampaignError
 from tmem.cli import app
 from tmem.model import Scenario
-from tmem.outdir import OutDirError
+from tmem.io.outdir import OutDirError
 from tmem.scenario import ScenarioError, load_scenario
 from tmem.vehicle import vehicle_system
 

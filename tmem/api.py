@@ -314,8 +314,8 @@ class Result:
     def to_pandas(self) -> pd.DataFrame:
         """The recorded series, one row per recorded step: the columns of
         ``timeseries.parquet`` (``t_s``, ``position_m``, ``contact_force_N_w1``, ...;
-        see ``tmem.outputs``), SI units, downward positive."""
-        from .outputs import timeseries_table
+        see ``tmem.io.outputs``), SI units, downward positive."""
+        from .io.outputs import timeseries_table
 
         return timeseries_table(self.raw, self.resolved).to_pandas()
 
@@ -323,7 +323,7 @@ class Result:
         """What ``summary.json`` of ``tmem run`` holds (JSON types; NaN as None): static
         wheel loads [N], contact-force extremes [N], DAF overall and per wheel, contact
         loss, rail and void-sleeper extremes [m], divergence, metadata."""
-        from .outputs import summarize
+        from .io.outputs import summarize
 
         return summarize(self.raw, self.resolved)
 
@@ -332,10 +332,10 @@ class Result:
         ``tmem run --out`` does (the same rules: ``out`` missing or empty, or holding a
         previous run's outputs with ``overwrite``). Returns the summary.
 
-        Raises tmem.outdir.OutDirError for a folder that cannot be used (nothing written).
+        Raises tmem.io.outdir.OutDirError for a folder that cannot be used (nothing written).
         """
-        from .outdir import OutDirLock, check_out_dir, remove_outputs
-        from .outputs import write_run
+        from .io.outdir import OutDirLock, check_out_dir, remove_outputs
+        from .io.outputs import write_run
 
         out = Path(out)
         check_out_dir(out, "run", overwrite=overwrite)
@@ -352,9 +352,10 @@ def _frame_every(scenarios: Sequence[Scenario], frames: bool, frame_every: int |
         return int(frame_every)
     if not frames:
         return 0
-    from .recording import frame_every_for
+    from .io.recording import frame_every_for
+    from .simulate import n_recorded
 
-    return max(frame_every_for(sc) for sc in scenarios)
+    return max(frame_every_for(n_recorded(sc)) for sc in scenarios)
 
 
 def run(scenario: ScenarioLike, *, frames: bool = False, frame_every: int | None = None,
@@ -445,7 +446,7 @@ def _campaign(path: Path, sets: list[str], folder: Path, overwrite: bool,
     import pyarrow.parquet as pq
 
     from .campaign import finalize, prepare, run as run_campaign
-    from .outdir import OutDirLock
+    from .io.outdir import OutDirLock
 
     base, spec, resolved, meta = prepare(path, sets, folder, False, overwrite)
     with OutDirLock(folder):
@@ -506,14 +507,14 @@ def montecarlo(path: str | PathLike | None = None, samples: int | None = None,
 def record(result: Result | RunResult | Sequence[Result | RunResult], path: str | PathLike,
            **kw: Any) -> Path:
     """Write a Rerun recording (``.rrd``) of one result or several (one tab each), as
-    ``tmem run --rerun`` does (``tmem.recording.write_recording``: keyword arguments
+    ``tmem run --rerun`` does (``tmem.io.recording.write_recording``: keyword arguments
     ``names``, ``every``, ``scale``, ``spawn``, ...).
 
     The 3-D view shows the computed segment when the result carries frames
     (``tmem.run(..., frames=True)`` or ``frame_every=k``); without them it falls back to a
     fitted rail line and sleepers at rest, and says so. Returns the path.
     """
-    from .recording import write_recording
+    from .io.recording import write_recording
 
     many = not isinstance(result, (Result, RunResult))
     items = list(result) if many else [result]
