@@ -268,25 +268,28 @@ class Result:
     def daf(self) -> float:
         """Dynamic amplification factor: the largest contact force of any wheel over the
         passage divided by the static wheel load (NaN if the solution diverged)."""
-        return math.nan if self.raw.diverged else float(np.max(self.raw.daf))
+        return float(np.max(self.daf_per_wheel))
 
     @property
     def daf_per_wheel(self) -> np.ndarray:
         """DAF of each wheel, shape (n_wheels,), front to rear (NaN if diverged)."""
-        daf = np.asarray(self.raw.daf, dtype=float)
-        return np.full_like(daf, np.nan) if self.raw.diverged else daf
+        return self._unless_diverged(self.raw.daf)
 
     @property
     def max_contact_force(self) -> float:
         """Largest contact force of any wheel over the passage [N], over every time step
         (not only the recorded ones; NaN if diverged)."""
-        return math.nan if self.raw.diverged else float(np.max(self.raw.max_contact_force))
+        return float(np.max(self.max_contact_force_per_wheel))
 
     @property
     def max_contact_force_per_wheel(self) -> np.ndarray:
         """Largest contact force of each wheel, shape (n_wheels,) [N] (NaN if diverged)."""
-        f = np.asarray(self.raw.max_contact_force, dtype=float)
-        return np.full_like(f, np.nan) if self.raw.diverged else f
+        return self._unless_diverged(self.raw.max_contact_force)
+
+    def _unless_diverged(self, values) -> np.ndarray:
+        """``values`` as floats, or NaN everywhere when the solution diverged."""
+        values = np.asarray(values, dtype=float)
+        return np.full_like(values, np.nan) if self.raw.diverged else values
 
     @property
     def static_wheel_load(self) -> float:

@@ -88,7 +88,7 @@ def support_force(d, dd, k2: float, c2: float, phi, gap, tensionless):
     return f, ~tl | on
 
 
-def pad_force(yr, vr, sr, ys, vs, k1: float, c1: float, V: float, g, dg):
+def pad_force(yr, vr, sr, ys, vs, k1, c1, V, g, dg):  # no annotations: ti.func compiles it
     """Pad force P [N] (compression positive) between the rail and the sleeper: ``yr``,
     ``vr``, ``sr`` = N u, N u_t, N_r u of the rail at the pad (absolute deflection [m],
     [m/s], slope [-]), ``ys``, ``vs`` the sleeper's displacement and velocity, k1 [N/m],

@@ -118,7 +118,7 @@ def shape_functions(xi: np.ndarray, h: float, phi: float):
 
 
 def in_element_compliance_and_slope(xi, h: float, EI: float, kappa_GA: float):
-    """g(xi) and dg/dr (``in_element_compliance`` and ``_slope``), as one rational function (the engine evaluates the same expression).
+    """g(xi) and dg/dr (``in_element_compliance`` and ``_slope``), as one rational function (the engine compiles the same function, :func:`compliance_terms`).
 
     The element split at a = xi h, b = h - a into two interdependent elements, clamped at
     the outer ends: with c = 12 EI / kappa_GA, A = a (a^2 + c), B = b (b^2 + c), the load
@@ -126,13 +126,21 @@ def in_element_compliance_and_slope(xi, h: float, EI: float, kappa_GA: float):
     [6 (b A - a B), (4a^2 + c) B + (4b^2 + c) A]] (deflection, rotation) and
     g = (K^-1)_11 = A B S / (EI Q) with S = (4a^2 + c) B + (4b^2 + c) A and
     Q = 12 (A + B) S - 36 (b A - a B)^2. No singularity at the nodes (g = 0 there)."""
-    xi = np.asarray(xi, dtype=float)
-    c = 12.0 * EI / kappa_GA
+    return compliance_terms(np.asarray(xi, dtype=float), h, EI, kappa_GA)
+
+
+def compliance_terms(xi, h, EI, kGA):
+    """The arithmetic of :func:`in_element_compliance_and_slope` (no NumPy calls): the
+    Taichi kernels compile this very function (``ti.func(compliance_terms)``)."""
+    c = 12.0 * EI / kGA
     a = xi * h
     b = h - a
-    A, B = a * (a * a + c), b * (b * b + c)
-    Ad, Bd = 3.0 * a * a + c, -(3.0 * b * b + c)  # d/dr with da/dr = 1, db/dr = -1
-    ta, tb = 4.0 * a * a + c, 4.0 * b * b + c
+    A = a * (a * a + c)
+    B = b * (b * b + c)
+    Ad = 3.0 * a * a + c  # d/dr with da/dr = 1, db/dr = -1
+    Bd = -(3.0 * b * b + c)
+    ta = 4.0 * a * a + c
+    tb = 4.0 * b * b + c
     S = ta * B + tb * A
     Sd = 8.0 * a * B + ta * Bd - 8.0 * b * A + tb * Ad
     m = b * A - a * B

@@ -44,6 +44,8 @@ os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
 import numpy as np  # noqa: E402
 import taichi as ti  # noqa: E402
 
+from .. import laws as _laws  # noqa: E402
+from .. import rail as _rail  # noqa: E402
 from ..laws import CONTACT_NEWTON_TOL, NODE_SNAP, SLOT_OFFSET  # noqa: E402
 from .layout import (  # noqa: E402
     CONTACT_LINEAR, CONTACT_PRESCRIBED, DIV_BALLAST, DIV_FORCE, DIV_RAIL, DIV_SLEEPER,
@@ -92,10 +94,9 @@ def support_force(d, dd, k2, c2, phi, gap, tl):
     return f
 
 
-@ti.func
-def pad_force(yr, vr, sr, ys, vs, k1, c1, V, g, dg):
-    """Pad force in series with the in-element compliance: tmem.laws.pad_force."""
-    return (k1 * (yr - ys) + c1 * (vr - V * sr - vs)) / (1.0 + k1 * g - c1 * V * dg)
+# pure arithmetic: the kernels compile the NumPy modules' own functions
+pad_force = ti.func(_laws.pad_force)  # the pad in series with the in-element compliance
+compliance = ti.func(_rail.compliance_terms)  # in-element compliance g and dg/dr
 
 
 @ti.func
@@ -296,30 +297,6 @@ class BatchEngine:
         return n, dn
 
     @ti.func
-    def local_compliance(self, xi, h, EI, kGA):
-        """In-element compliance g(xi) of a point force and its derivative dg/dr along the
-        element (r = xi h): tmem.rail.in_element_compliance_and_slope, one division."""
-        c = 12.0 * EI / kGA
-        a = xi * h
-        b = h - a
-        A = a * (a * a + c)
-        B = b * (b * b + c)
-        Ad = 3.0 * a * a + c
-        Bd = -(3.0 * b * b + c)
-        ta = 4.0 * a * a + c
-        tb = 4.0 * b * b + c
-        S = ta * B + tb * A
-        Sd = 8.0 * a * B + ta * Bd - 8.0 * b * A + tb * Ad
-        m = b * A - a * B
-        md = b * Ad - a * Bd - A - B
-        Q = 12.0 * (A + B) * S - 36.0 * m * m
-        Qd = 12.0 * ((Ad + Bd) * S + (A + B) * Sd) - 72.0 * m * md
-        iq = 1.0 / (Q * EI)
-        num = A * B * S
-        g = num * iq
-        return g, ((Ad * B + A * Bd) * S + A * B * Sd - g * EI * Qd) * iq
-
-    @ti.func
     def layer_rate(self, b, r):
         """Absorbing-layer damping rate alpha(r) [1/s] (tmem.rail.absorbing_rate)."""
         L = self.par[b, PIDX["lay_len"]]
@@ -441,7 +418,7 @@ class BatchEngine:
                 vr += N[k] * (vk + dt * ak)
             # Eq. 1a/1c at the rail point w = N u - g P (the pad in series with the rail's
             # in-element compliance g: exact statics; tmem.laws.pad_force)
-            gl, dgl = self.local_compliance(z - e, h, EI, kGA)
+            gl, dgl = compliance(z - e, h, EI, kGA)
             P = pad_force(yr, vr, sr, ys, vsp, k1, c1, V, gl, dgl)
             self.P[b, sl] = P
             for k in ti.static(range(4)):

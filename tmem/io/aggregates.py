@@ -31,6 +31,10 @@ class EnsembleDAF:
     thresholds: tuple[float, ...] = ()
 
 
+def _markdown(rec, entity: str, text: str) -> None:
+    import rerun as rr
+
+    rec.log(entity, rr.TextDocument(text, media_type="text/markdown"), static=True)
 
 
 def log_ensemble(rec, ens: EnsembleDAF) -> None:
@@ -57,12 +61,11 @@ def log_ensemble(rec, ens: EnsembleDAF) -> None:
                                                    abscissa=0.5 * (edges[1:] + edges[:-1])),
             static=True)
     thr = ", ".join(f"P(DAF > {t:g}) = {np.mean(daf > t):.3f}" for t in ens.thresholds)
-    rec.log("/ensemble/about", rr.TextDocument(
-        f"# DAF over {len(daf)} samples\n\nmin {lo:.3f}, median {np.median(daf):.3f}, "
-        f"max {hi:.3f}. {thr}\n\n`/ensemble/daf` on the `sample` timeline (sample id); "
-        "`/ensemble/daf_histogram`: counts per DAF bin (x axis: bin centre DAF). The other "
-        "tabs are the most severe samples, re-run with recording on.",
-        media_type="text/markdown"), static=True)
+    _markdown(rec, "/ensemble/about",
+              f"# DAF over {len(daf)} samples\n\nmin {lo:.3f}, median {np.median(daf):.3f}, "
+              f"max {hi:.3f}. {thr}\n\n`/ensemble/daf` on the `sample` timeline (sample id); "
+              "`/ensemble/daf_histogram`: counts per DAF bin (x axis: bin centre DAF). The "
+              "other tabs are the most severe samples, re-run with recording on.")
 
 
 def ensemble_blueprint():
@@ -107,14 +110,13 @@ def log_sweep(rec, rows) -> None:
     table = [head, "|" + "---|" * (len(cases) + 1)] + [
         f"| {v:g} | " + " | ".join(f"{daf.get((c, v), np.nan):.3f}" for c in cases) + " |"
         for v in speeds]
-    rec.log("/sweep/about", rr.TextDocument(
+    _markdown(rec, "/sweep/about",
         f"# Sweep: {len(cases)} void patterns x {len(speeds)} speeds\n\n"
         "DAF = max contact force / static wheel load. Case 1: one hanging sleeper; case "
         "k >= 2: two, with k - 1 supported sleepers between.\n\n" + "\n".join(table) + "\n\n"
         f"Bars: the DAF of each case at {v0:g} km/h. The DAF-against-speed plot uses the "
         "`speed_kmh` timeline (km/h, rounded): pick it in the time panel (the other tabs, the "
-        "cases re-run with recording on, use `position_mm` or `time`).",
-        media_type="text/markdown"), static=True)
+        "cases re-run with recording on, use `position_mm` or `time`).")
 
 
 def sweep_blueprint():
