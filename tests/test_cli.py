@@ -31,7 +31,7 @@ SUMMARY_KEYS = {
     "static_wheel_load_N", "static_wheel_load_N_per_wheel", "max_contact_force_N",
     "max_contact_force_N_per_wheel", "daf", "daf_per_wheel", "min_contact_force_N",
     "contact_lost", "max_rail_deflection_m", "max_void_sleeper_displacement_m", "diverged",
-    "diverged_reason",
+    "diverged_reason", "max_contact_force_location", "tmem",
     "metadata",
 }
 

@@ -34,6 +34,7 @@ from .ensemble import (RUN_IDENTITY, MonteCarloSpec, batch_ids,
                        load_montecarlo, montecarlo_from_data, n_batches, run_metadata,
                        run_samples)
 from .io.files import atomic_write_bytes, json_ready, replace_atomically
+from .io.metadata import file_metadata, schema_metadata, with_units
 from .io.outdir import OutDirError, check_out_dir, remove_outputs
 from .model import Scenario
 
@@ -189,6 +190,7 @@ _TYPES = {
     "sample_id": pa.int64(), "n_voids": pa.int64(), "void_sleepers": pa.list_(pa.int64()),
     "void_gaps_m": pa.list_(pa.float64()), "void_losses": pa.list_(pa.float64()),
     "tensionless_ballast": pa.bool_(), "contact_lost": pa.bool_(), "status": pa.string(),
+    "max_contact_force_wheel": pa.int64(),
 }
 
 
@@ -244,7 +246,7 @@ def _write_parquet(path: Path, table: pa.Table) -> None:
 
 
 # run.json key -> what sets it on the command line
-_FLAGS = {"samples": "--samples", "seed": "--seed", "batch_size": "--batch",
+_FLAGS = {"samples": "--samples", "seed": "--seed", "batch_size": "--batch-size",
           "scenario": "the scenario (file or --set)", "tmem_version": "the tmem version"}
 
 
@@ -349,6 +351,19 @@ def run(base: Scenario, spec: MonteCarloSpec, resolved: dict, meta: dict, out: P
     ex.map_batches(functools.partial(run_samples, base, spec), todo, on_done, part)
 
 
+def file_metadata_of(meta: dict) -> dict:
+    """The ``tmem`` object (tmem.io.metadata) of a Monte Carlo run's files, from its
+    run.json (``meta``): the scenario with the file's keys (the ``[montecarlo]`` table as a
+    file writes it, tmem.ensemble.montecarlo_table) and the settings."""
+    from .ensemble import montecarlo_table
+
+    scenario = dict(meta["scenario"])
+    if isinstance(scenario.get("montecarlo"), dict):
+        scenario["montecarlo"] = montecarlo_table(scenario["montecarlo"])
+    settings = {k: meta.get(k) for k in ("samples", "seed", "batch_size", "run_id")}
+    return file_metadata("montecarlo", scenario, settings)
+
+
 def finalize(out: Path, spec: MonteCarloSpec, meta: dict) -> dict:
     """Merge the batch files into samples.parquet, compute the summary, write summary.json
     and the plots. Works on a partial run (covers the batches on disk)."""
@@ -362,8 +377,13 @@ def finalize(out: Path, spec: MonteCarloSpec, meta: dict) -> dict:
         table = pa.concat_tables(tables).sort_by("sample_id")
     else:
         table = pa.table({"sample_id": pa.array([], pa.int64())})
-    _write_parquet(out / "samples.parquet", table.replace_schema_metadata(
-        {b"tmem": json.dumps(meta).encode()}))
+    tmem_meta = file_metadata_of(meta)
+    # the convention's object (tmem.io.metadata) with the run's identity beside it, as
+    # before; the earlier object whole as tmem_run
+    samples_meta = {**{k: meta[k] for k in ("samples", "seed", "batch_size", "run_id", "input")
+                       if k in meta}, **tmem_meta}
+    _write_parquet(out / "samples.parquet", with_units(table.replace_schema_metadata(
+        schema_metadata(samples_meta, tmem_run=json.dumps(meta)))))
     n = table.num_rows
     summary: dict = dict(samples_done=n, samples_requested=spec.samples,
                          complete=n == spec.samples)
@@ -385,6 +405,7 @@ def finalize(out: Path, spec: MonteCarloSpec, meta: dict) -> dict:
         else:
             summary["statistics"] = None
             summary["statistics_reason"] = "every sample diverged"
+    summary["tmem"] = tmem_meta
     summary["metadata"] = {k: v for k, v in meta.items() if k != "input"}
     text = json.dumps(json_ready(summary), indent=2, allow_nan=False)
     atomic_write_bytes(out / "summary.json", text.encode())

@@ -335,6 +335,20 @@ def _spec_dict(spec: MonteCarloSpec) -> dict:
     return json.loads(json.dumps(out))
 
 
+_VOID_FIELDS = ("layout", "window", "count", "max_count", "cluster_size", "gap_m", "loss")
+
+
+def montecarlo_table(spec_dict: dict) -> dict:
+    """The resolved ``[montecarlo]`` table with the keys of a scenario file, from the spec's
+    dict (:func:`_spec_dict`, what run.json keeps): :func:`parse_spec` reads it back to the
+    same spec."""
+    out = {k: v for k, v in spec_dict.items()
+           if k not in _VOID_FIELDS and k != "tensionless_probability"}
+    out["tensionless_ballast_probability"] = spec_dict.get("tensionless_probability", 0.0)
+    out["voids"] = {k: spec_dict[k] for k in _VOID_FIELDS if k in spec_dict}
+    return out
+
+
 # ------------------------------------------------------------------------------ sampling
 def draw_sample(spec: MonteCarloSpec, i: int) -> dict:
     """The random inputs of sample ``i``: speed [km/h], voids (sleeper, loss, gap [m]) and
@@ -373,10 +387,15 @@ def sample_scenario(base: Scenario, s: dict) -> Scenario:
         track=dataclasses.replace(base.track, tensionless_ballast=bool(s["tensionless_ballast"])))
 
 
+# The columns of samples.parquet (then max_contact_force_N_w<j>, wheel 1 = front).
+# max_contact_force_wheel: which wheel (1-based, front first) had the largest contact force
+# over the passage. Samples run without series, so where (x) and when (t) that maximum
+# occurred is not known: re-run the sample with ``tmem run`` (or ``--rerun``) for it.
 SAMPLE_COLUMNS = ["sample_id", "speed_kmh", "n_voids", "void_sleepers", "void_gaps_m",
                   "void_losses", "tensionless_ballast", "max_contact_force_N",
-                  "static_wheel_load_N", "daf", "min_contact_force_N", "contact_lost",
-                  "max_rail_deflection_m", "max_void_sleeper_displacement_m", "status"]
+                  "max_contact_force_wheel", "static_wheel_load_N", "daf",
+                  "min_contact_force_N", "contact_lost", "max_rail_deflection_m",
+                  "max_void_sleeper_displacement_m", "status"]
 
 
 def _row(s: dict, r: RunResult) -> dict:
@@ -387,6 +406,7 @@ def _row(s: dict, r: RunResult) -> dict:
         void_sleepers=s["void_sleepers"], void_gaps_m=s["void_gaps_m"],
         void_losses=s["void_losses"], tensionless_ballast=s["tensionless_ballast"],
         max_contact_force_N=float(r.max_contact_force.max()) if ok else nan,
+        max_contact_force_wheel=int(np.argmax(r.max_contact_force)) + 1 if ok else None,
         static_wheel_load_N=float(r.static_wheel_load[0]),
         daf=float(r.daf.max()) if ok else nan,
         min_contact_force_N=float(r.min_contact_force.min()) if ok else nan,

@@ -17,6 +17,12 @@ All grid points share one mesh and one time step, so :func:`run_sweep` is a sing
 drawn in the contact-force figure (the paper's Fig. 6: cases 1-6 at one speed) keep a series,
 thinned to about one sample per centimetre of travel; the others keep the passage statistics
 only (``numerics.record_every`` per instance; the statistics see every step either way).
+
+Files (:func:`write_outputs`): ``sweep.csv`` (columns :data:`CSV_COLUMNS`) and
+``sweep.parquet``, the same rows with :data:`PARQUET_COLUMNS` (also ``max_contact_force_wheel``,
+1-based from the front, and ``diverged``), each column's ``unit`` in its field metadata and
+the ``tmem`` metadata of every output file (tmem.io.metadata: the base scenario with the
+file's keys; settings ``cases``, ``speeds_kmh``, ``figure_speed_kmh``).
 """
 
 from __future__ import annotations
@@ -37,7 +43,8 @@ from .results import RunResult
 from .scenario import ScenarioError, load_scenario
 
 __all__ = [
-    "CSV_COLUMNS", "FIGURE_CASES", "GridError", "SweepPoint", "SweepRow", "build_grid",
+    "CSV_COLUMNS", "PARQUET_COLUMNS", "FIGURE_CASES", "sweep_metadata", "sweep_json",
+    "write_parquet", "GridError", "SweepPoint", "SweepRow", "build_grid",
     "case_voids", "daf_table", "figure_series", "n_between", "parse_cases", "parse_speeds",
     "record_sweep", "run_sweep", "sweep_rows", "write_csv", "write_outputs",
 ]
@@ -46,6 +53,7 @@ FIGURE_CASES = (1, 2, 3, 4, 5, 6)  # the paper's Fig. 6
 FIGURE_SAMPLE_M = 0.01  # [m] of travel between recorded samples of the figure series
 CSV_COLUMNS = ("case", "n_between", "speed_kmh", "max_contact_force_N", "static_wheel_load_N",
                "daf", "min_contact_force_N")
+PARQUET_COLUMNS = CSV_COLUMNS + ("max_contact_force_wheel", "diverged")
 
 
 class GridError(ValueError):
@@ -194,6 +202,7 @@ class SweepRow:
     daf: float
     min_contact_force_N: float
     diverged: bool
+    max_contact_force_wheel: int | None = None  # 1-based from the front; None if diverged
 
 
 def sweep_rows(points: Sequence[SweepPoint], results: Sequence[RunResult]) -> list[SweepRow]:
@@ -208,6 +217,7 @@ def sweep_rows(points: Sequence[SweepPoint], results: Sequence[RunResult]) -> li
             daf=nan if bad else float(np.max(r.daf)),
             min_contact_force_N=nan if bad else float(np.min(r.min_contact_force)),
             diverged=bad,
+            max_contact_force_wheel=None if bad else int(np.argmax(r.max_contact_force)) + 1,
         ))
     return rows
 
@@ -225,6 +235,52 @@ def write_csv(rows: Sequence[SweepRow], path: Path) -> None:
                             repr(r.static_wheel_load_N), repr(r.daf), repr(r.min_contact_force_N)])
 
     replace_atomically(path, write)
+
+
+def sweep_metadata(base_resolved: dict, points: Sequence[SweepPoint]) -> dict:
+    """The ``tmem`` object (tmem.io.metadata) of sweep.parquet: the base scenario (file,
+    ``--set``) with the file's keys, and the grid."""
+    from .io.metadata import file_metadata, scenario_keys
+
+    cases = sorted({p.case for p in points})
+    speeds = sorted({p.speed_kmh for p in points})
+    figure = next((p.speed_kmh for p in points if p.recorded), None)
+    settings = {"cases": cases, "speeds_kmh": speeds, "figure_speed_kmh": figure}
+    return file_metadata("sweep", scenario_keys(base_resolved), settings)
+
+
+def _records(rows: Sequence[SweepRow]) -> list[dict]:
+    return [{k: getattr(r, k) for k in PARQUET_COLUMNS} for r in rows]
+
+
+def sweep_table(rows: Sequence[SweepRow], meta: dict):
+    """The rows as a pyarrow table: :data:`PARQUET_COLUMNS`, units as field metadata,
+    ``meta`` as the ``tmem`` schema metadata."""
+    import pyarrow as pa
+
+    from .io.metadata import schema_metadata, with_units
+
+    types = {"case": pa.int64(), "n_between": pa.int64(), "max_contact_force_wheel": pa.int64(),
+             "diverged": pa.bool_()}
+    schema = pa.schema([(k, types.get(k, pa.float64())) for k in PARQUET_COLUMNS],
+                       metadata=schema_metadata(meta))
+    return with_units(pa.Table.from_pylist(_records(rows), schema=schema))
+
+
+def write_parquet(rows: Sequence[SweepRow], path: Path, meta: dict) -> None:
+    """sweep.parquet (:func:`sweep_table`), written to a temporary name and moved into place."""
+    import pyarrow.parquet as pq
+
+    table = sweep_table(rows, meta)
+    replace_atomically(path, lambda p: pq.write_table(table, p))
+
+
+def sweep_json(rows: Sequence[SweepRow], meta: dict) -> dict:
+    """What ``tmem sweep --json`` prints: ``rows`` (one object per grid point, the columns
+    of sweep.parquet; NaN as null) and ``tmem`` (its metadata)."""
+    from .io.files import json_ready
+
+    return json_ready({"rows": _records(rows), "tmem": meta})
 
 
 def daf_table(rows: Sequence[SweepRow]) -> tuple[list[int], list[float], np.ndarray]:
@@ -249,21 +305,24 @@ def figure_series(points: Sequence[SweepPoint], results: Sequence[RunResult]) ->
     return out
 
 
-def write_outputs(out_dir: Path, points: Sequence[SweepPoint],
-                  results: Sequence[RunResult]) -> tuple[list[SweepRow], list[Path]]:
-    """Write sweep.csv and the figures into ``out_dir``; returns the rows and the files."""
+def write_outputs(out_dir: Path, points: Sequence[SweepPoint], results: Sequence[RunResult],
+                  meta: dict | None = None) -> tuple[list[SweepRow], list[Path]]:
+    """Write sweep.csv, sweep.parquet and the figures into ``out_dir``; returns the rows and
+    the files. ``meta``: sweep.parquet's ``tmem`` metadata (:func:`sweep_metadata`; without
+    it, the grid with an empty scenario)."""
     from .io.plots import write_sweep_plots
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = sweep_rows(points, results)
     write_csv(rows, out_dir / "sweep.csv")
+    write_parquet(rows, out_dir / "sweep.parquet", meta or sweep_metadata({}, points))
     cases, speeds, daf = daf_table(rows)
     series = figure_series(points, results)
     fig_speed = next((p.speed_kmh for p in points if p.recorded), None)
     static = rows[0].static_wheel_load_N if rows else None
     files = write_sweep_plots(out_dir, cases, speeds, daf, series, fig_speed, static)
-    return rows, [out_dir / "sweep.csv", *files]
+    return rows, [out_dir / "sweep.csv", out_dir / "sweep.parquet", *files]
 
 
 def record_sweep(points: Sequence, rows: Sequence, path: str | Path, *,

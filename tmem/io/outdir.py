@@ -30,7 +30,7 @@ LOCK_FILE = ".tmem.lock"
 OUTPUTS = {
     "run": ("summary.json", "timeseries.parquet"),
     "montecarlo": ("run.json", "batches/", "samples.parquet", "summary.json", "*.png"),
-    "sweep": ("sweep.csv", "*.png"),
+    "sweep": ("sweep.csv", "sweep.parquet", "*.png"),
 }
 _MARKERS = (("montecarlo", "run.json"), ("sweep", "sweep.csv"), ("run", "timeseries.parquet"))
 _LABEL = {"run": "tmem run", "montecarlo": "tmem montecarlo", "sweep": "tmem sweep"}

@@ -15,7 +15,12 @@
 ``out_dir/summary.json``
     Static wheel loads, contact-force extremes and DAF (max contact force / static wheel
     load, per wheel and overall), contact loss, rail and void-sleeper extremes, divergence,
-    and ``metadata`` (tmem version, resolved scenario, dt, steps, wall time). NaN -> null.
+    ``max_contact_force_location`` (where the largest *recorded* contact force occurs:
+    ``wheel`` 1-based from the front, ``position_m`` the x of that wheel on the track,
+    ``front_wheel_position_m``, ``time_s``, ``contact_force_N``; with ``record_every > 1``
+    its force may be below ``max_contact_force_N``, which covers every step; null when
+    nothing finite was recorded), ``tmem`` (as in the Parquet file) and ``metadata`` (tmem
+    version, resolved scenario, dt, steps, wall time). NaN -> null.
     A diverged run (``diverged: true``) has null statistics and ``diverged_reason`` says
     which quantity left its bound at which step (tmem.stability).
 
@@ -35,12 +40,37 @@ import pyarrow.parquet as pq
 from .. import __version__
 from ..results import RunResult
 from .files import atomic_write_text, json_ready, replace_atomically
+from .metadata import file_metadata, scenario_keys, schema_metadata, with_units
 from ..vehicle import UPPER_COLUMNS
 
-__all__ = ["summarize", "write_run", "TIMESERIES_FILE", "SUMMARY_FILE"]
+__all__ = ["summarize", "write_run", "run_metadata", "peak_location", "TIMESERIES_FILE",
+           "SUMMARY_FILE"]
 
 TIMESERIES_FILE = "timeseries.parquet"
 SUMMARY_FILE = "summary.json"
+
+
+def run_metadata(result: RunResult, resolved: dict) -> dict:
+    """The ``tmem`` object (tmem.io.metadata) of one run's files."""
+    settings = {"dt_s": float(result.dt), "n_steps": int(result.n_steps)}
+    return file_metadata("run", scenario_keys(resolved), settings)
+
+
+def peak_location(result: RunResult) -> dict | None:
+    """Wheel (1-based, front first), x of that wheel on the track [m], front-wheel x [m],
+    time [s] and force [N] of the largest recorded contact force; None if the run diverged
+    or recorded nothing finite."""
+    force = np.asarray(result.contact_force, dtype=float)
+    if result.diverged or force.size == 0 or not np.isfinite(force).any():
+        return None
+    row, wheel = np.unravel_index(int(np.nanargmax(force)), force.shape)
+    front = float(result.position[row])
+    from ..vehicle import vehicle_system
+
+    offsets = vehicle_system(result.scenario.vehicle).wheel_offsets
+    at = front - float(offsets[wheel]) if len(offsets) == force.shape[1] else float("nan")
+    return {"wheel": int(wheel) + 1, "position_m": at, "front_wheel_position_m": front,
+            "time_s": float(result.t[row]), "contact_force_N": float(force[row, wheel])}
 
 
 def summarize(result: RunResult, resolved: dict) -> dict:
@@ -66,6 +96,8 @@ def summarize(result: RunResult, resolved: dict) -> dict:
         ),
         "diverged": bool(result.diverged),
         "diverged_reason": result.diverged_reason if result.diverged else None,
+        "max_contact_force_location": peak_location(result),
+        "tmem": run_metadata(result, resolved),
         "metadata": {
             "tmem_version": __version__,
             "scenario": resolved,
@@ -107,11 +139,9 @@ def timeseries_table(result: RunResult, resolved: dict) -> pa.Table:
     upper = np.asarray(result.vehicle_upper, dtype=float)
     for k, name in enumerate(UPPER_COLUMNS[result.scenario.vehicle.kind][: upper.shape[1]]):
         columns[name] = upper[:, k]
-    metadata = {
-        "tmem_version": __version__,
-        "tmem_scenario": json.dumps(json_ready(resolved)),
-    }
-    return pa.table(columns).replace_schema_metadata(metadata)
+    metadata = schema_metadata(run_metadata(result, resolved), tmem_version=__version__,
+                               tmem_scenario=json.dumps(json_ready(resolved)))
+    return with_units(pa.table(columns).replace_schema_metadata(metadata))
 
 
 def write_run(result: RunResult, out_dir: Path, resolved: dict) -> dict:
