@@ -11,9 +11,14 @@ Exit codes (every command):
   reason (what left its bound at which step);
 * 130: interrupted (Ctrl-C); ``tmem montecarlo --resume`` completes the run.
 
-``--out``: a missing or empty directory; a command's previous outputs are replaced only with
-``--overwrite``; other files are never touched (tmem.io.outdir). stdout carries results only;
-messages go to stderr.
+``--out``: the same rule on ``run``, ``montecarlo`` and ``sweep``: default
+``out/<scenario stem>/<command>`` (e.g. ``out/paper_4_2_case1/run``); a missing or empty
+directory; a command's previous outputs are replaced only with ``--overwrite``; other files
+are never touched (tmem.io.outdir). stdout carries results only; messages go to stderr.
+
+Help: ``-h`` or ``--help`` on every command; arguments are shown by name (``SCENARIO``),
+options with their defaults; ``rich_markup_mode=None`` keeps bracketed words such as
+``tmem[dask]`` or ``[km/h]`` as written.
 """
 
 from __future__ import annotations
@@ -31,7 +36,9 @@ from pathlib import Path  # noqa: E402
 from typing import Annotated, Optional  # noqa: E402
 
 import typer  # noqa: E402
+from typer.core import TyperArgument, TyperCommand  # noqa: E402
 
+from . import __version__  # noqa: E402
 from .scenario import ScenarioError, load_scenario  # noqa: E402
 
 app = typer.Typer(
@@ -40,7 +47,49 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_show_locals=False,
     rich_markup_mode=None,
+    context_settings={"help_option_names": ["-h", "--help"]},
 )
+
+
+class _Command(TyperCommand):
+    """A command whose help names arguments as the usage line does (``SCENARIO``, not
+    ``{scenario}`` or ``scenario <path>``); options keep their metavar (``--out DIR``)."""
+
+    @staticmethod
+    def _arg_name(param: TyperArgument) -> str:
+        return param.metavar or param.name.upper()
+
+    def collect_usage_pieces(self, ctx) -> list[str]:
+        pieces = [self.options_metavar] if self.options_metavar else []
+        for param in self.get_params(ctx):
+            if isinstance(param, TyperArgument):
+                name = self._arg_name(param)
+                pieces.append(name if param.required else f"[{name}]")
+            else:
+                pieces.extend(param.get_usage_pieces(ctx))
+        return pieces
+
+    def format_options(self, ctx, formatter) -> None:
+        args, opts = [], []
+        for param in self.get_params(ctx):
+            record = param.get_help_record(ctx)
+            if record is None:
+                continue
+            if isinstance(param.show_default, str):  # typer writes "[default: (text)]"
+                record = (record[0], record[1].replace(f"default: ({param.show_default})",
+                                                       f"default: {param.show_default}"))
+            if isinstance(param, TyperArgument):
+                args.append((self._arg_name(param), record[1]))
+            else:
+                opts.append(record)
+        for title, records in (("Arguments", args), ("Options", opts)):
+            if records:
+                with formatter.section(title):
+                    formatter.write_dl(records)
+
+
+def _command(**kw):
+    return app.command(cls=_Command, **kw)
 
 EXIT_BAD_INPUT = 2
 EXIT_DIVERGED = 3
@@ -52,9 +101,24 @@ def _fail(message: str) -> typer.Exit:
     return typer.Exit(code=EXIT_BAD_INPUT)
 
 
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"tmem {__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
-def _root() -> None:
-    """tmem: moving-element train-track simulator for hanging sleepers."""
+def _root(
+    version: Annotated[bool, typer.Option(
+        "--version", callback=_version, is_eager=True,
+        help="Print the version (tmem <version>) and exit.")] = False,
+) -> None:
+    """tmem: moving-element train-track simulator for hanging sleepers.
+
+    Every command writes into --out, by default out/<scenario stem>/<command>; "tmem
+    COMMAND -h" shows its options. Exit codes: 0 done, 1 a verify check failed, 2 bad input
+    (nothing written), 3 diverged, 130 interrupted.
+    """
 
 
 @contextlib.contextmanager
@@ -91,10 +155,11 @@ def _fmt(value: float | None, spec: str = ".3f") -> str:
 
 # Rerun recording options (tmem.io.recording), shared by the commands that record.
 RerunFile = Annotated[Optional[Path], typer.Option(
-    "--rerun", help="Also write a Rerun recording (.rrd): time series and 3-D track geometry.")]
+    "--rerun", metavar="FILE.rrd",
+    help="Also write a Rerun recording (.rrd): time series and 3-D track geometry.")]
 RerunEvery = Annotated[Optional[int], typer.Option(
-    "--rerun-every", min=1,
-    help="One 3-D frame per N recorded steps (default: at most 1000 frames; plots keep all).")]
+    "--rerun-every", min=1, metavar="N", show_default="at most 1000 frames",
+    help="One 3-D frame per N recorded steps (the plots keep every step).")]
 Spawn = Annotated[bool, typer.Option(
     "--spawn", help="Open the Rerun viewer on the recording too (needs a display).")]
 Overwrite = Annotated[bool, typer.Option(
@@ -103,6 +168,27 @@ Overwrite = Annotated[bool, typer.Option(
 DryRun = Annotated[bool, typer.Option(
     "--dry-run", help="Validate the scenario and --out, print the steps and memory the run "
     "needs, and stop (writes nothing).")]
+Sets = Annotated[Optional[list[str]], typer.Option(
+    "--set", metavar="KEY=VALUE",
+    help="Override a scenario key, dotted.key=value (value read as TOML), repeatable.")]
+OUT_ROOT = Path("out")  # --out defaults to OUT_ROOT / <scenario stem> / <command>
+
+
+def _out_option(command: str):
+    """The --out option of ``command``: one rule on every command that writes files."""
+    return Annotated[Optional[Path], typer.Option(
+        "--out", "-o", metavar="DIR", show_default=f"out/<scenario stem>/{command}",
+        help="Output directory: missing or empty (or this command's outputs, with "
+             "--overwrite).")]
+
+
+def _out_dir(out: Path | None, scenario: Path, command: str) -> Path:
+    """--out, or its default ``out/<scenario stem>/<command>`` (said on stderr)."""
+    if out is not None:
+        return out
+    out = OUT_ROOT / Path(scenario).stem / command
+    typer.echo(f"note: --out {out}", err=True)
+    return out
 
 
 def _check_out(out: Path, kind: str, overwrite: bool, resume: bool = False) -> None:
@@ -167,18 +253,15 @@ def _recorded(path: Path, spawn: bool) -> None:
         typer.echo(f"note: --spawn: {note}", err=True)
 
 
-@app.command()
+@_command()
 def run(
-    scenario: Annotated[Path, typer.Argument(help="Scenario TOML file (see scenarios/).")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")],
-    set_: Annotated[
-        Optional[list[str]],
-        typer.Option(
-            "--set",
-            help="Override a scenario key, dotted.key=value (value read as TOML), repeatable.",
-        ),
-    ] = None,
-    json_out: Annotated[bool, typer.Option("--json", help="Print the summary as JSON on stdout.")] = False,
+    scenario: Annotated[Path, typer.Argument(
+        metavar="SCENARIO", help="Scenario TOML file (see scenarios/; tmem init NAME writes "
+        "one).")],
+    out: _out_option("run") = None,
+    set_: Sets = None,
+    json_out: Annotated[bool, typer.Option(
+        "--json", help="Print the summary as JSON on stdout (only that).")] = False,
     rerun_file: RerunFile = None,
     rerun_every: RerunEvery = None,
     spawn: Spawn = False,
@@ -187,11 +270,16 @@ def run(
 ) -> None:
     """Run one deterministic case; write timeseries.parquet and summary.json into --out.
 
-    Exits 3 if the solution diverged (summary.json then has null results and the reason)."""
+    summary.json has the DAF (max contact force / static wheel load) overall and per wheel
+    (wheel 1 = front) and where the largest contact force occurred (wheel, x [m], t [s]).
+    --set changes any scenario key for this run, e.g. --set speed_kmh=300 (the speed
+    [km/h]). Exits 3 if the solution diverged (summary.json then has null results and the
+    reason)."""
     try:
         model, resolved = load_scenario(scenario, set_ or ())
     except ScenarioError as exc:
         raise _fail(str(exc)) from None
+    out = _out_dir(out, scenario, "run")
     _check_rerun(rerun_file)
     _check_out(out, "run", overwrite)
     if dry_run:
@@ -258,43 +346,54 @@ def _bundled(name: str) -> Path:
     return bundled_path(name)
 
 
-@app.command()
+@_command()
 def montecarlo(
     scenario: Annotated[Optional[Path], typer.Argument(
-        help="Monte Carlo scenario TOML (default: the bundled montecarlo_default.toml).")] = None,
-    samples: Annotated[Optional[int], typer.Option("--samples", help="Number of samples.")] = None,
-    seed: Annotated[Optional[int], typer.Option("--seed", help="Root random seed.")] = None,
-    batch: Annotated[Optional[int], typer.Option(
-        "--batch", help="Samples per kernel batch and checkpoint file.")] = None,
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")] = Path(
-        "tmem_montecarlo"),
+        metavar="SCENARIO", show_default="the bundled montecarlo_default.toml",
+        help="Monte Carlo scenario TOML (a scenario with a [montecarlo] table).")] = None,
+    samples: Annotated[Optional[int], typer.Option(
+        "--samples", metavar="N", show_default="montecarlo.samples of the scenario; "
+        "bundled: 1000", help="Number of samples.")] = None,
+    seed: Annotated[Optional[int], typer.Option(
+        "--seed", metavar="N", show_default="montecarlo.seed of the scenario; "
+        "bundled: 20261212", help="Root random seed (a sample depends only on it and its "
+        "id).")] = None,
+    batch_size: Annotated[Optional[int], typer.Option(
+        "--batch-size", metavar="N", show_default="montecarlo.batch_size of the "
+        "scenario; bundled: 256", help="Samples per kernel batch and checkpoint file.")] = None,
+    batch_old: Annotated[Optional[int], typer.Option(
+        "--batch", hidden=True, help="The earlier name of --batch-size.")] = None,
+    out: _out_option("montecarlo") = None,
     resume: Annotated[bool, typer.Option(
         "--resume", help="Complete an interrupted run in --out (finished batches are kept): "
-        "the scenario, --samples, --seed and --batch come from its run.json.")] = False,
-    set_: Annotated[Optional[list[str]], typer.Option(
-        "--set", help="Override a scenario key, dotted.key=value (value read as TOML).")] = None,
-    json_out: Annotated[bool, typer.Option("--json", help="Print the summary as JSON only.")] = False,
+        "the scenario, --samples, --seed and --batch-size come from its run.json.")] = False,
+    set_: Sets = None,
+    json_out: Annotated[bool, typer.Option(
+        "--json", help="Print the summary as JSON on stdout (only that).")] = False,
     rerun_file: RerunFile = None,
     rerun_samples: Annotated[int, typer.Option(
-        "--rerun-samples", min=1, help="With --rerun: how many of the most severe samples "
-        "(largest DAF) to re-run and record.")] = 3,
+        "--rerun-samples", min=1, metavar="N", help="With --rerun: how many of the most "
+        "severe samples (largest DAF) to re-run and record.")] = 3,
     rerun_every: RerunEvery = None,
     spawn: Spawn = False,
     scheduler: Annotated[Optional[str], typer.Option(
-        "--scheduler", help="Run the batches on the Dask distributed scheduler at this "
+        "--scheduler", metavar="ADDRESS", show_default="none: batches run in this process",
+        help="Run the batches on the Dask distributed scheduler at this "
         "address (e.g. tcp://10.0.0.5:8786); needs the dask extra (pip install '.[dask]' in a "
         "tmem checkout). See docs/cluster.md.")] = None,
     local_workers: Annotated[Optional[int], typer.Option(
-        "--local-workers", min=1, help="Run the batches on a local Dask cluster of N worker "
-        "processes (one thread each; TMEM_THREADS = cores / N unless set); needs the dask extra "
-        "(pip install '.[dask]' in a tmem checkout).")] = None,
+        "--local-workers", min=1, metavar="N",
+        help="Run the batches on a local Dask cluster of N worker processes (one thread "
+        "each; TMEM_THREADS = cores / N unless set); needs the dask extra (pip install "
+        "'.[dask]' in a tmem checkout).")] = None,
     overwrite: Overwrite = False,
     dry_run: DryRun = False,
 ) -> None:
     """DAF statistics over random void patterns and speeds (the main job).
 
-    Writes samples.parquet (one row per sample), summary.json and PNG plots into --out;
-    prints a readable summary. Interrupt with Ctrl-C and complete later with --resume.
+    Writes samples.parquet (one row per sample: speed [km/h], voids, forces [N], DAF, the
+    wheel with the largest force), summary.json and PNG plots into --out; prints a
+    readable summary. Interrupt with Ctrl-C and complete later with --resume.
     With --rerun, the most severe samples are re-run with recording on and written, with
     the DAF distribution of all samples, to a Rerun recording. With --scheduler or
     --local-workers the batches run as Dask tasks, with the same samples and resume.
@@ -306,10 +405,17 @@ def montecarlo(
         raise _fail("--scheduler and --local-workers exclude each other")
     if resume and overwrite:
         raise _fail("--resume and --overwrite exclude each other")
+    if batch_old is not None:  # the earlier name: old command lines keep working
+        if batch_size is not None and batch_size != batch_old:
+            raise _fail(f"--batch {batch_old} and --batch-size {batch_size} differ (--batch is "
+                        "the earlier name of --batch-size: give one)")
+        batch_size = batch_old
 
-    path = scenario or (None if resume else _bundled("montecarlo_default.toml"))
+    bundled = _bundled("montecarlo_default.toml")
+    path = scenario or (None if resume else bundled)
+    out = _out_dir(out, scenario or bundled, "montecarlo")
     overrides = list(set_ or ())
-    for flag, value in (("samples", samples), ("seed", seed), ("batch_size", batch)):
+    for flag, value in (("samples", samples), ("seed", seed), ("batch_size", batch_size)):
         if value is not None:
             overrides.append(f"montecarlo.{flag}={value}")
     try:
@@ -420,24 +526,26 @@ def _progress_bar(total: int):
     return prog, update
 
 
-@app.command()
+@_command()
 def sweep(
     scenario: Annotated[Path, typer.Argument(
-        help="Base scenario TOML (its voids are replaced per case), e.g. "
-             "scenarios/paper_4_2_case1.toml.")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")],
+        metavar="SCENARIO", help="Base scenario TOML (its voids and speed are replaced per "
+        "grid point), e.g. scenarios/paper_4_2_case1.toml.")],
+    out: _out_option("sweep") = None,
     cases: Annotated[str, typer.Option(
-        "--cases", help='Section 4.2 cases: "1-9", "1,2,4", "1-3,7". Case 1 = one hanging '
-                        "sleeper; case k >= 2 = two, with k - 1 supported between.")] = "1-9",
+        "--cases", metavar="LIST",
+        help='Section 4.2 cases: "1-9", "1,2,4", "1-3,7". Case 1 = one hanging '
+             "sleeper; case k >= 2 = two, with k - 1 supported between.")] = "1-9",
     speeds_kmh: Annotated[str, typer.Option(
-        "--speeds-kmh", help='Speeds [km/h]: start:stop:step (stop included) or a list, '
-                             '"200:400:20", "320", "250,320".')] = "200:400:20",
+        "--speeds-kmh", metavar="RANGE",
+        help='Speeds [km/h]: start:stop:step (stop included) or a list, '
+             '"200:400:20", "320", "250,320".')] = "200:400:20",
     figure_speed_kmh: Annotated[Optional[float], typer.Option(
-        "--figure-speed-kmh", help="Speed [km/h] of the contact-force figure (a grid speed; "
-                                   "default: the one nearest 320).")] = None,
-    set_: Annotated[Optional[list[str]], typer.Option(
-        "--set", help="Override a base-scenario key, dotted.key=value (value read as "
-                      "TOML).")] = None,
+        "--figure-speed-kmh", metavar="KMH", show_default="the grid speed nearest 320",
+        help="Speed [km/h] of the contact-force figure (a grid speed).")] = None,
+    set_: Sets = None,
+    json_out: Annotated[bool, typer.Option(
+        "--json", help="Print the table as JSON on stdout (only that).")] = False,
     rerun_file: RerunFile = None,
     rerun_every: RerunEvery = None,
     spawn: Spawn = False,
@@ -445,30 +553,41 @@ def sweep(
 ) -> None:
     """Pattern x speed grid of the paper's section 4.2 cases, run as one batched ensemble.
 
-    Writes sweep.csv (one row per case and speed), fig6_contact_force.png (cases 1-6 at one
-    speed) and fig7_daf.png (DAF per case for every speed) into --out; prints the DAF table.
+    Writes sweep.csv and sweep.parquet (one row per case and speed), fig6_contact_force.png
+    (cases 1-6 at one speed) and fig7_daf.png (DAF per case for every speed) into --out;
+    prints the DAF table (with --json: the rows as JSON).
     With --rerun, the figure's cases are re-run with every step recorded and written, with
     the DAF of every case against the speed, to a Rerun recording. Exits 3 if every
     instance diverged.
     """
-    from .paper_cases import GridError, build_grid, parse_cases, parse_speeds
+    from .paper_cases import GridError, build_grid, parse_cases, parse_speeds, sweep_metadata
 
     _check_rerun(rerun_file)
     try:
         grid_cases, speeds = parse_cases(cases), parse_speeds(speeds_kmh)
         points = build_grid(scenario, grid_cases, speeds, set_ or (), figure_speed_kmh)
+        _, base = load_scenario(scenario, set_ or ())
     except (GridError, ScenarioError) as exc:
         raise _fail(str(exc)) from None
+    out = _out_dir(out, scenario, "sweep")
     _check_out(out, "sweep", overwrite)
+    meta = sweep_metadata(base, points)
     with _locked(out, "sweep" if overwrite else None):
-        rows = _sweep(out, grid_cases, speeds, points, rerun_file, rerun_every, spawn)
+        with (_stdout_to_stderr() if json_out else contextlib.nullcontext()):
+            rows = _sweep(out, grid_cases, speeds, points, meta, json_out, rerun_file,
+                          rerun_every, spawn)
+        if json_out:
+            from .paper_cases import sweep_json
+
+            typer.echo(json.dumps(sweep_json(rows, meta), allow_nan=False))
     if rows and all(r.diverged for r in rows):
         typer.echo("error: every instance diverged: no results", err=True)
         raise typer.Exit(code=EXIT_DIVERGED)
 
 
-def _sweep(out, grid_cases, speeds, points, rerun_file, rerun_every, spawn):
-    """The body of ``tmem sweep`` once everything is validated and --out is locked."""
+def _sweep(out, grid_cases, speeds, points, meta, json_out, rerun_file, rerun_every, spawn):
+    """The body of ``tmem sweep`` once everything is validated and --out is locked (with
+    ``json_out``, stdout is stderr here: the caller prints the JSON)."""
     from .paper_cases import run_sweep, write_outputs
 
     typer.echo(f"sweep: {len(grid_cases)} cases x {len(speeds)} speeds = {len(points)} "
@@ -476,8 +595,9 @@ def _sweep(out, grid_cases, speeds, points, rerun_file, rerun_every, spawn):
     bar, progress = _steps_progress_bar()
     with bar:
         results = run_sweep(points, progress)
-    rows, files = write_outputs(out, points, results)
-    _print_sweep_table(rows)
+    rows, files = write_outputs(out, points, results, meta)
+    if not json_out:
+        _print_sweep_table(rows)
     typer.echo(f"written            {', '.join(str(f) for f in files)}")
     bad = [(r.case, r.speed_kmh) for r in rows if r.diverged]
     if bad:
@@ -529,12 +649,50 @@ def _print_sweep_table(rows) -> None:
         typer.echo(f"{v:9g} " + " ".join(f"{d:8.4f}" for d in row) + f"   {low!s:>6}  {high!s:>7}")
 
 
-@app.command()
+@_command()
+def init(
+    name: Annotated[str, typer.Argument(
+        metavar="NAME", help="Scenario name: writes NAME.toml (a path without .toml; "
+        "e.g. my_line or studies/my_line).")],
+    force: Annotated[bool, typer.Option(
+        "--force", help="Replace NAME.toml if it exists.")] = False,
+) -> None:
+    """Write a commented scenario template NAME.toml to start a study from.
+
+    It is the bundled section 4.2 case 1 (one hanging sleeper, 10-DOF vehicle, ballasted
+    track, 320 km/h) with every key written and its accepted range as a comment, so it
+    validates as written: check it with "tmem run NAME.toml --dry-run". An existing file
+    is refused (exit 2) unless --force."""
+    from .template import write_template
+
+    path = Path(name)
+    if path.suffix == ".toml":
+        path = path.with_suffix("")
+    target = path.with_name(path.name + ".toml")
+    if not path.name or path.name.startswith("."):
+        raise _fail(f"init: expected a scenario name such as my_line, got {name!r}")
+    if target.is_dir():
+        raise _fail(f"init: {target} is a directory")
+    if not target.parent.is_dir():
+        raise _fail(f"init: {target.parent} is not a directory: create it first")
+    try:
+        write_template(target, path.name, force=force)
+    except FileExistsError:
+        raise _fail(f"init: {target} exists: choose another name, or replace it with "
+                    "--force") from None
+    except OSError as exc:
+        raise _fail(f"init: cannot write {target}: {exc.strerror or exc}") from None
+    typer.echo(f"written            {target}")
+    typer.echo(f"next               tmem run {target} --dry-run", err=True)
+
+
+@_command()
 def verify(
     json_out: Annotated[bool, typer.Option(
-        "--json", help="Print the checks as JSON only.")] = False,
+        "--json", help="Print the checks as JSON on stdout (only that).")] = False,
     rung: Annotated[Optional[list[int]], typer.Option(
-        "--rung", help="Run only this rung (1-5), repeatable. Default: all.")] = None,
+        "--rung", metavar="N", show_default="all", help="Run only this rung (1-5), "
+        "repeatable.")] = None,
 ) -> None:
     """Run the verification ladder (docs/model.md, "Verification ladder") and print check,
     measured, expected, tolerance and pass for every check. Exits 1 if any check fails (a few
