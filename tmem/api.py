@@ -474,7 +474,7 @@ def montecarlo(path: str | PathLike | None = None, samples: int | None = None,
         A Monte Carlo scenario (a file with a ``[montecarlo]`` table, or a bundled name);
         default: the bundled ``montecarlo_default``.
     samples, seed, batch_size
-        ``--samples``, ``--seed``, ``--batch`` (default: the scenario's).
+        ``--samples``, ``--seed``, ``--batch-size`` (default: the scenario's).
     out
         Also write the command's folder there (``samples.parquet``, ``summary.json``,
         plots, ``batches/``, ``run.json``; the same rules as ``--out``, ``overwrite`` as
