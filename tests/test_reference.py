@@ -17,14 +17,16 @@ from tmem.simulate import run_batch
 
 CASE1 = Path(__file__).resolve().parent.parent / "scenarios" / "paper_4_2_case1.toml"
 
-# A shortened case 1: the front bogie's two wheels cross the hanging sleeper at x = 0 while
-# recording (the front wheel ends 5 m, the second 2.5 m past it); the rear bogie's wheels
-# are compared on the supported track they run over, excited by the front bogie. Both
-# integrators start from the same static state, so a short run-in (2 m) is enough: the
+# A shortened case 1: all four wheels cross the hanging sleeper at x = 0 while recording
+# (the last ends 0.5 m past it). Both integrators start from the same static state, so a
+# short run-in (2 m; the segment's front is then at -3 - 2 + 4 = -1 m < 0) is enough: the
 # comparison is of the integrators, not of the steady state.
 SHORT = ["numerics.run_in_m=2", "numerics.start_m=-3", "numerics.passage_m=24",
          "numerics.length_ahead_m=4", "numerics.length_behind_m=4",
-         "numerics.element_length_m=0.5", "numerics.dt_s=4e-5"]
+         "numerics.element_length_m=0.5", "numerics.dt_s=4e-5",
+         # 2 m absorbing layers (not 6 m): both integrators see the same segment, and the
+         # reference path's cost grows with it
+         "numerics.absorbing_length_m=2"]
 
 
 def _pair(overrides):
@@ -46,8 +48,7 @@ def case1_pair():
 
 def test_peak_contact_force_matches_reference_at_320kmh(case1_pair):
     """10-DOF vehicle over one fully hanging sleeper at 320 km/h: the batch's peak contact
-    force (each wheel: the front bogie's over the void) is within 0.5 % of the reference
-    path's."""
+    force (each wheel) is within 0.5 % of the reference path's."""
     fast, ref = case1_pair
     assert not fast.diverged and not ref.diverged
     rel = np.abs(fast.max_contact_force / ref.max_contact_force - 1.0)

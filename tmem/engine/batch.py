@@ -136,17 +136,12 @@ def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
     nd, nv1 = eng.nd, eng.nv
 
     b = first.bands
-    eng.Mb.from_numpy(b.M)
-    eng.Gb.from_numpy(b.G)
-    eng.Wb.from_numpy(b.W)
-    eng.Ab.from_numpy(b.A)
-    eng.lay_rows[None] = 2 * (first.mesh.n_layer + 1) if first.mesh.n_layer else 0
-    eng.grav.from_numpy(b.gravity)
     fixed = np.zeros(n, dtype=np.int32)
     fixed[list(first.mesh.fixed_dofs)] = 1
-    eng.fixed.from_numpy(fixed)
-    eng.wdof.from_numpy(first.wheel_dofs.astype(np.int32))
-    eng.woff.from_numpy(first.vehicle.wheel_offsets.astype(float))
+    eng.upload_shared(*(np.ascontiguousarray(m, dtype=float) for m in (b.M, b.G, b.W, b.A, b.gravity)),
+                      fixed, first.wheel_dofs.astype(np.int32),
+                      np.ascontiguousarray(first.vehicle.wheel_offsets, dtype=float),
+                      2 * (first.mesh.n_layer + 1) if first.mesh.n_layer else 0)
 
     LU, Z, S = effective_factors(padded[: g_active * LANES])
     LU = np.concatenate([LU, np.repeat(LU[-1:], Bp - len(LU), axis=0)])
@@ -188,50 +183,15 @@ def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
         lim[k] = f_lim, d_lim
     c = newmark_constants(first.dt, first.scenario.numerics.newmark_gamma,
                           first.scenario.numerics.newmark_beta)
-    eng.par.from_numpy(rfn.structured_to_unstructured(par))
-    eng.ipar.from_numpy(rfn.structured_to_unstructured(ipar))
-    eng.LU.from_numpy(_lanes(LU, G))
-    eng.Z.from_numpy(_lanes(Z, G))
-    eng.S.from_numpy(S)
-    zeros_rail = np.zeros((G, n + 2 * HB, LANES))
-    eng.u.from_numpy(_lanes(u, G))
-    eng.v.from_numpy(zeros_rail)
-    eng.a.from_numpy(_lanes(a, G))
-    eng.w1.from_numpy(_lanes(c["a0"] * u + c["a3"] * a, G))
-    eng.w2.from_numpy(_lanes(c["a1"] * u + c["a5"] * a, G))
-    eng.R.from_numpy(zeros_rail)
-    eng.y.from_numpy(zeros_rail)
-    eng.Fv.from_numpy(_lanes(F, G))
-    eng.ys.from_numpy(slot_f["ys"])
-    eng.yb.from_numpy(slot_f["yb"])
-    eng.as_.from_numpy(slot_f["as_"])
-    for name in ("vs", "vb", "ab", "P", "asn", "abn"):
-        getattr(eng, name).from_numpy(np.zeros((Bp, ns)))
-    eng.phi.from_numpy(slot_f["phi"])
-    eng.gap.from_numpy(slot_f["gap"])
-    eng.tl.from_numpy(tl)
-    eng.vidx.from_numpy(vidx)
-    eng.vphi.from_numpy(vphi)
-    eng.vgap.from_numpy(vgap)
-    eng.Kv.from_numpy(Kv)
-    eng.Cv.from_numpy(Cv)
-    eng.minv.from_numpy(minv)
-    eng.fg.from_numpy(fg)
-    eng.x.from_numpy(x)
-    eng.xd.from_numpy(np.zeros((Bp, nd)))
-    eng.xdd.from_numpy(np.zeros((Bp, nd)))
-    eng.xdp.from_numpy(np.zeros((Bp, nd)))
-    eng.F.from_numpy(F)
-    eng.fw.from_numpy(np.zeros((Bp, nw)))
-    eng.fmax.from_numpy(np.full((Bp, nw), -np.inf))
-    eng.fmin.from_numpy(np.full((Bp, nw), np.inf))
-    eng.dmax.from_numpy(np.full(Bp, -np.inf))
-    eng.vmax.from_numpy(np.full(Bp, -np.inf))
-    eng.hist.from_numpy(np.full(eng.hist.shape, np.nan))
-    eng.lim.from_numpy(lim)
-    eng.xlim.from_numpy(xlim)
-    eng.div_step.from_numpy(np.zeros(Bp, dtype=np.int32))
-    eng.div_value.from_numpy(np.zeros(Bp))
+    eng.upload_rail(_lanes(LU, G), _lanes(Z, G), _lanes(u, G), _lanes(a, G),
+                    _lanes(c["a0"] * u + c["a3"] * a, G), _lanes(c["a1"] * u + c["a5"] * a, G),
+                    _lanes(F, G))
+    slots = np.ascontiguousarray(np.stack([slot_f[k] for k in ("ys", "yb", "as_", "phi", "gap")],
+                                          axis=1))
+    eng.upload_instances(np.ascontiguousarray(rfn.structured_to_unstructured(par)),
+                         np.ascontiguousarray(rfn.structured_to_unstructured(ipar)), S, slots, tl,
+                         vidx, vphi, vgap, Kv, Cv, np.ascontiguousarray(np.stack([minv, fg, x], axis=1)),
+                         F, lim, xlim)
 
     n_max = max(i.n_total for i in insts)
     t_kernel = time.perf_counter()
@@ -246,12 +206,14 @@ def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
                   instance_steps=sum(i.n_total for i in insts), engine_bytes=eng.nbytes(),
                   batch=B, capacity=cap)
 
-    hist = eng.hist.to_numpy()
+    hist = np.zeros(eng.hist.shape)
+    stats = np.zeros((Bp, 2 * nw + 3))
+    ip = np.zeros((Bp, len(IIDX)), dtype=np.int32)
+    div_step = np.zeros(Bp, dtype=np.int32)
+    eng.download(hist, stats, ip, div_step)
+    fmax, fmin = stats[:, :nw], stats[:, nw : 2 * nw]
+    dmax, vmax, div_value = stats[:, 2 * nw], stats[:, 2 * nw + 1], stats[:, 2 * nw + 2]
     frames = (eng.fr_rail.to_numpy(), eng.fr_ys.to_numpy(), eng.fr_yb.to_numpy()) if nfr else None
-    fmax, fmin = eng.fmax.to_numpy(), eng.fmin.to_numpy()
-    dmax, vmax = eng.dmax.to_numpy(), eng.vmax.to_numpy()
-    ip = eng.ipar.to_numpy()
-    div_step, div_value = eng.div_step.to_numpy(), eng.div_value.to_numpy()
     final = eng.rail_deflection() if final_state else None
     out = []
     for k, inst in enumerate(insts):

@@ -197,6 +197,7 @@ class BatchEngine:
         self.B, self.G, self.Bp = B, G, Bp
         self.n, self.ns, self.nq, self.nw, self.nd, self.nv, self.nch = n, ns, nq, nw, nd, nv1, nch
         self.winkler = int(bool(winkler))
+        self.npar, self.nipar, self.nrec1 = len(PARAMS), len(IPARAMS), max(nrec, 1)
         f64, i32 = ti.f64, ti.i32
         npad = n + 2 * HB
         # shared by the batch (band matrices, unpadded rows)
@@ -274,6 +275,134 @@ class BatchEngine:
         """Rail DOFs u (relative to the far field), shape (B, n): node-ordered [y, psi]."""
         u = self.u.to_numpy()  # (G, n + 2 HB, LANES)
         return np.moveaxis(u, -1, 1).reshape(self.Bp, -1)[: self.B, HB : HB + self.n]
+
+    # ------------------------------------------------------------------ upload, download
+    # One kernel per group of fields, taking NumPy arrays (ndarray arguments): a new batch
+    # shape compiles these few kernels, not one from_numpy/to_numpy kernel per field.
+    @ti.kernel
+    def upload_shared(self, M: ti.types.ndarray(), Gy: ti.types.ndarray(),
+                      W: ti.types.ndarray(), A: ti.types.ndarray(), grav: ti.types.ndarray(),
+                      fixed: ti.types.ndarray(), wdof: ti.types.ndarray(),
+                      woff: ti.types.ndarray(), lay_rows: ti.i32):
+        """The batch's band matrices (n, NB), gravity load and fixed DOFs (n), wheel DOFs
+        and offsets (nw), absorbing-layer rows."""
+        for p in range(self.n):
+            for j in ti.static(range(NB)):
+                self.Mb[p, j] = M[p, j]
+                self.Gb[p, j] = Gy[p, j]
+                self.Wb[p, j] = W[p, j]
+                self.Ab[p, j] = A[p, j]
+            self.grav[p] = grav[p]
+            self.fixed[p] = fixed[p]
+        for j in range(self.nw):
+            self.wdof[j] = wdof[j]
+            self.woff[j] = woff[j]
+        self.lay_rows[None] = lay_rows
+
+    @ti.kernel
+    def upload_rail(self, LU: ti.types.ndarray(), Z: ti.types.ndarray(),
+                    u: ti.types.ndarray(), a: ti.types.ndarray(), w1: ti.types.ndarray(),
+                    w2: ti.types.ndarray(), Fv: ti.types.ndarray()):
+        """Lane-layout arrays: LU (G, n, NB, LANES), Z (G, nw, n, LANES); u, a, w1, w2
+        (G, n + 2 HB, LANES), padded rows included; Fv (G, nw, LANES). v, R, y start at 0."""
+        for g, p in ti.ndrange(self.G, self.n + 2 * HB):
+            for l in ti.static(range(LANES)):
+                self.u[g, p][l] = u[g, p, l]
+                self.a[g, p][l] = a[g, p, l]
+                self.w1[g, p][l] = w1[g, p, l]
+                self.w2[g, p][l] = w2[g, p, l]
+            self.v[g, p] = ti.Vector([0.0] * LANES)
+            self.R[g, p] = ti.Vector([0.0] * LANES)
+            self.y[g, p] = ti.Vector([0.0] * LANES)
+        for g, p in ti.ndrange(self.G, self.n):
+            for j in ti.static(range(NB)):
+                for l in ti.static(range(LANES)):
+                    self.LU[g, p, j][l] = LU[g, p, j, l]
+        for g, k, p in ti.ndrange(self.G, self.nw, self.n):
+            for l in ti.static(range(LANES)):
+                self.Z[g, k, p][l] = Z[g, k, p, l]
+        for g, k in ti.ndrange(self.G, self.nw):
+            for l in ti.static(range(LANES)):
+                self.Fv[g, k][l] = Fv[g, k, l]
+
+    @ti.kernel
+    def upload_instances(self, par: ti.types.ndarray(), ipar: ti.types.ndarray(),
+                         S: ti.types.ndarray(), slots: ti.types.ndarray(),
+                         tl: ti.types.ndarray(), vidx: ti.types.ndarray(),
+                         vphi: ti.types.ndarray(), vgap: ti.types.ndarray(),
+                         Kv: ti.types.ndarray(), Cv: ti.types.ndarray(),
+                         veh: ti.types.ndarray(), F: ti.types.ndarray(),
+                         lim: ti.types.ndarray(), xlim: ti.types.ndarray()):
+        """Per instance b < Bp: par (Bp, n_par), ipar (Bp, n_ipar), S (Bp, nw, nw); slots
+        (Bp, 5, ns): ys, yb, as_, phi, gap; tl (Bp, ns); vidx, vphi, vgap (Bp, nv); Kv, Cv
+        (Bp, nd, nd); veh (Bp, 3, nd): minv, fg, x; F (Bp, nw); lim (Bp, 2); xlim (Bp, nd).
+        Every other state, statistic and record starts at rest / empty."""
+        for b in range(self.Bp):
+            for k in range(self.npar):
+                self.par[b, k] = par[b, k]
+            for k in range(self.nipar):
+                self.ipar[b, k] = ipar[b, k]
+            for j in range(self.nw):
+                for k in range(self.nw):
+                    self.S[b, j, k] = S[b, j, k]
+                self.F[b, j] = F[b, j]
+                self.fw[b, j] = 0.0
+                self.fmax[b, j] = -ti.math.inf
+                self.fmin[b, j] = ti.math.inf
+            for i in range(self.ns):
+                self.ys[b, i] = slots[b, 0, i]
+                self.yb[b, i] = slots[b, 1, i]
+                self.as_[b, i] = slots[b, 2, i]
+                self.phi[b, i] = slots[b, 3, i]
+                self.gap[b, i] = slots[b, 4, i]
+                self.tl[b, i] = tl[b, i]
+                self.vs[b, i] = 0.0
+                self.vb[b, i] = 0.0
+                self.ab[b, i] = 0.0
+                self.P[b, i] = 0.0
+                self.asn[b, i] = 0.0
+                self.abn[b, i] = 0.0
+            for k in range(self.nv):
+                self.vidx[b, k] = vidx[b, k]
+                self.vphi[b, k] = vphi[b, k]
+                self.vgap[b, k] = vgap[b, k]
+            for r in range(self.nd):
+                for k in range(self.nd):
+                    self.Kv[b, r, k] = Kv[b, r, k]
+                    self.Cv[b, r, k] = Cv[b, r, k]
+                self.minv[b, r] = veh[b, 0, r]
+                self.fg[b, r] = veh[b, 1, r]
+                self.x[b, r] = veh[b, 2, r]
+                self.xd[b, r] = 0.0
+                self.xdd[b, r] = 0.0
+                self.xdp[b, r] = 0.0
+                self.xlim[b, r] = xlim[b, r]
+            for k in ti.static(range(len(LIMITS))):
+                self.lim[b, k] = lim[b, k]
+            self.dmax[b] = -ti.math.inf
+            self.vmax[b] = -ti.math.inf
+            self.div_step[b] = 0
+            self.div_value[b] = 0.0
+            for r, c in ti.ndrange(self.nrec1, self.nch):
+                self.hist[b, r, c] = ti.math.nan
+
+    @ti.kernel
+    def download(self, hist: ti.types.ndarray(), stats: ti.types.ndarray(),
+                 ipar: ti.types.ndarray(), div_step: ti.types.ndarray()):
+        """hist (Bp, nrec, nch); stats (Bp, 2 nw + 3): fmax, fmin per wheel, dmax, vmax,
+        div_value; ipar (Bp, n_ipar); div_step (Bp,)."""
+        for b in range(self.Bp):
+            for r, c in ti.ndrange(self.nrec1, self.nch):
+                hist[b, r, c] = self.hist[b, r, c]
+            for j in range(self.nw):
+                stats[b, j] = self.fmax[b, j]
+                stats[b, self.nw + j] = self.fmin[b, j]
+            stats[b, 2 * self.nw] = self.dmax[b]
+            stats[b, 2 * self.nw + 1] = self.vmax[b]
+            stats[b, 2 * self.nw + 2] = self.div_value[b]
+            for k in range(self.nipar):
+                ipar[b, k] = self.ipar[b, k]
+            div_step[b] = self.div_step[b]
 
     # ------------------------------------------------------------------ helpers
     @ti.func
