@@ -10,14 +10,8 @@ from tmem.analytic.exact_static import static_solution, timoshenko_beam_stiffnes
 from tmem.model import Rail, Track
 from tmem.analytic.winkler import steady_state_deflection
 
-E_STEEL, RHO_STEEL = 2.1e11, 7850.0
-RHO_A, EI = 60.64, 6.7557e6
-RAIL = Rail(
-    rho_A=RHO_A,
-    EI=EI,
-    kappa_GA=0.4 * (E_STEEL / 2.6) * (RHO_A / RHO_STEEL),
-    rho_I=RHO_STEEL * EI / E_STEEL,
-)
+from test_winkler_analytic import EI  # noqa: E402  (the Table 3 rail)
+from test_winkler_analytic import TABLE3_RAIL as RAIL  # noqa: E402
 TABLE3 = Track(
     "ballasted", RAIL, 0.6, k1=120e6, c1=7.5e4, m_s=130.0, k2=180e6, c2=5.88e4, m_b=460.0,
     k3=120e6, c3=3.12e4, k_bs=78e6, c_bs=8e4,

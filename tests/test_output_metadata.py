@@ -50,10 +50,13 @@ def _check_convention(meta: dict, command: str) -> None:
     assert meta["tmem_version"] == tmem.__version__
     assert meta["command"] == command
     assert "wheel 1 = front" in meta["wheel_order"]
-    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True,
+    # the commit of the checkout tmem was imported from; None for an installed package
+    # (what .ci/run tests: `pip install .` copies tmem out of the checkout)
+    package = Path(tmem.__file__).resolve().parent.parent
+    head = subprocess.run(["git", "-C", str(package), "rev-parse", "HEAD"], capture_output=True,
                           text=True)
-    expected = head.stdout.strip() if head.returncode == 0 else None
-    assert meta["git_commit"] == expected
+    from_checkout = (package / ".git").exists() and head.returncode == 0
+    assert meta["git_commit"] == (head.stdout.strip() if from_checkout else None)
     assert isinstance(meta["settings"], dict) and isinstance(meta["scenario"], dict)
 
 

@@ -168,6 +168,15 @@ Overwrite = Annotated[bool, typer.Option(
 DryRun = Annotated[bool, typer.Option(
     "--dry-run", help="Validate the scenario and --out, print the steps and memory the run "
     "needs, and stop (writes nothing).")]
+def _scenario_argument(help: str):
+    return Annotated[Path, typer.Argument(metavar="SCENARIO", help=help)]
+
+
+def _json_option(what: str):
+    return Annotated[bool, typer.Option(
+        "--json", help=f"Print the {what} as JSON on stdout (only that).")]
+
+
 Sets = Annotated[Optional[list[str]], typer.Option(
     "--set", metavar="KEY=VALUE",
     help="Override a scenario key, dotted.key=value (value read as TOML), repeatable.")]
@@ -255,13 +264,11 @@ def _recorded(path: Path, spawn: bool) -> None:
 
 @_command()
 def run(
-    scenario: Annotated[Path, typer.Argument(
-        metavar="SCENARIO", help="Scenario TOML file (see scenarios/; tmem init NAME writes "
-        "one).")],
+    scenario: _scenario_argument(
+        "Scenario TOML file (see scenarios/; tmem init NAME writes one)."),
     out: _out_option("run") = None,
     set_: Sets = None,
-    json_out: Annotated[bool, typer.Option(
-        "--json", help="Print the summary as JSON on stdout (only that).")] = False,
+    json_out: _json_option("summary") = False,
     rerun_file: RerunFile = None,
     rerun_every: RerunEvery = None,
     spawn: Spawn = False,
@@ -368,8 +375,7 @@ def montecarlo(
         "--resume", help="Complete an interrupted run in --out (finished batches are kept): "
         "the scenario, --samples, --seed and --batch-size come from its run.json.")] = False,
     set_: Sets = None,
-    json_out: Annotated[bool, typer.Option(
-        "--json", help="Print the summary as JSON on stdout (only that).")] = False,
+    json_out: _json_option("summary") = False,
     rerun_file: RerunFile = None,
     rerun_samples: Annotated[int, typer.Option(
         "--rerun-samples", min=1, metavar="N", help="With --rerun: how many of the most "
@@ -528,9 +534,9 @@ def _progress_bar(total: int):
 
 @_command()
 def sweep(
-    scenario: Annotated[Path, typer.Argument(
-        metavar="SCENARIO", help="Base scenario TOML (its voids and speed are replaced per "
-        "grid point), e.g. scenarios/paper_4_2_case1.toml.")],
+    scenario: _scenario_argument(
+        "Base scenario TOML (its voids and speed are replaced per grid point), e.g. "
+        "scenarios/paper_4_2_case1.toml."),
     out: _out_option("sweep") = None,
     cases: Annotated[str, typer.Option(
         "--cases", metavar="LIST",
@@ -544,8 +550,7 @@ def sweep(
         "--figure-speed-kmh", metavar="KMH", show_default="the grid speed nearest 320",
         help="Speed [km/h] of the contact-force figure (a grid speed).")] = None,
     set_: Sets = None,
-    json_out: Annotated[bool, typer.Option(
-        "--json", help="Print the table as JSON on stdout (only that).")] = False,
+    json_out: _json_option("table") = False,
     rerun_file: RerunFile = None,
     rerun_every: RerunEvery = None,
     spawn: Spawn = False,
@@ -688,8 +693,7 @@ def init(
 
 @_command()
 def verify(
-    json_out: Annotated[bool, typer.Option(
-        "--json", help="Print the checks as JSON on stdout (only that).")] = False,
+    json_out: _json_option("checks") = False,
     rung: Annotated[Optional[list[int]], typer.Option(
         "--rung", metavar="N", show_default="all", help="Run only this rung (1-5), "
         "repeatable.")] = None,
