@@ -302,17 +302,10 @@ class Result:
         """Wheel, position and time of the largest *recorded* contact force (None if the
         solution diverged or nothing was recorded). With ``numerics.record_every > 1`` its
         force may be below `max_contact_force`, which covers every step."""
-        force = np.asarray(self.raw.contact_force, dtype=float)
-        if self.raw.diverged or force.size == 0 or not np.isfinite(force).any():
-            return None
-        row, wheel = np.unravel_index(int(np.nanargmax(force)), force.shape)
-        front = float(self.raw.position[row])
-        from .vehicle import vehicle_system
+        from .io.outputs import peak_location
 
-        offsets = vehicle_system(self.raw.scenario.vehicle).wheel_offsets
-        at = front - float(offsets[wheel]) if len(offsets) == force.shape[1] else math.nan
-        return Peak(wheel=int(wheel) + 1, position_m=at, front_wheel_position_m=front,
-                    time_s=float(self.raw.t[row]), contact_force_N=float(force[row, wheel]))
+        where = peak_location(self.raw)
+        return None if where is None else Peak(**where)
 
     def to_pandas(self) -> pd.DataFrame:
         """The recorded series, one row per recorded step: the columns of
