@@ -6,10 +6,18 @@ Every instance runs the same number of steps (``--steps``); the run length is sh
 for timing only (the void is then not reached, which costs the same per step).
 
 Prints, measured in this one run:
+- the honest baseline: one instance of the same explicit-implicit step as a NumPy/SciPy time
+  loop written for speed (tools/bench_baseline.py: banded triangular solves of the
+  prefactorised rail matrix, vectorised sleepers), its steps per second and its agreement
+  with the engine; and tmem's own all-implicit Newmark + Newton reference path;
 - instance-steps per second of the Taichi batch for each batch size B (kernel time, warm),
-  and including the per-batch setup (factorisation, packing);
-- the reference path's steps per second (NumPy/SciPy, all-implicit Newmark + Newton);
-- their ratio per B, the cost per instance-step relative to B = 256, memory per instance;
+  and including the per-batch setup (factorisation, packing); the ratio to the baseline; the
+  cost per instance-step relative to B = 256; memory per instance;
+- what that rate means for the default Monte Carlo: passages per second and ms per passage
+  (steps of a default passage at 300 km/h, the middle of its speed range);
+- achieved GFLOP/s and bytes per instance-step from the operation count of the step
+  (tools/bench_baseline.py::op_count), beside this machine's f64 DGEMM GFLOP/s and
+  STREAM-like bandwidth measured in the same run;
 - compile time of the kernel, cold (empty offline cache) and warm, in fresh processes;
 - the cost per instance-step with a random rail profile (German low-disturbance spectrum,
   1-50 m, the default Monte Carlo's) against the smooth rail at B = ``--irregularity-batch``,
@@ -37,10 +45,13 @@ os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tools"))
 
+from tmem.engine.layout import LANES as LANES_  # noqa: E402
 from tmem.scenario import load_scenario  # noqa: E402
 
 CASE = ROOT / "scenarios" / "paper_4_2_case1.toml"
+MONTECARLO = ROOT / "scenarios" / "montecarlo_default.toml"
 
 
 IRREGULARITY = ["irregularity.kind=psd", "irregularity.spectrum=german_low",
@@ -109,6 +120,22 @@ def compile_times() -> dict:
     return out
 
 
+def montecarlo_passage_steps(speed_kmh: float = 300.0) -> int:
+    """Steps of one passage of the default Monte Carlo scenario at ``speed_kmh`` (run-in
+    included), from its numerics."""
+    import tomllib
+
+    from tmem.instance import build_instance
+    from tmem.scenario import scenario_from_dict
+
+    with open(MONTECARLO, "rb") as f:
+        data = tomllib.load(f)
+    for table in ("montecarlo", "sensitivity"):
+        data.pop(table, None)
+    data["speed_kmh"] = speed_kmh
+    return build_instance(scenario_from_dict(data, source=str(MONTECARLO))[0]).n_total
+
+
 def time_montecarlo(samples: int) -> dict:
     """Wall time of ``tmem montecarlo`` on the bundled default scenario in fresh processes:
     first with an empty kernel cache (compile included), then with the cache it left (compile
@@ -149,12 +176,26 @@ def main() -> None:
     stdout_fd = os.dup(1)
     os.dup2(2, 1)
 
+    from bench_baseline import machine_peak, numpy_baseline, op_count_for
+
     ref = time_reference(args.ref_steps)
+    sc = bench_scenario(args.steps)
+    base = numpy_baseline(sc, args.steps, repeat=3, check=True)
     rows = [time_taichi(B, args.steps) for B in batches]
-    base = next((r for r in rows if r["B"] == 256), rows[0])
+    ops = op_count_for(sc, args.steps, newton_iters=base["newton_iters"],
+                       gs_sweeps=base["gs_sweeps"])
+    peak = machine_peak()
+    passage = montecarlo_passage_steps()
+    ref_row = next((r for r in rows if r["B"] == 256), rows[0])
     for r in rows:
-        r["ratio"] = r["steps_per_s"] / ref["steps_per_s"]
-        r["cost_vs_B256"] = base["steps_per_s"] / r["steps_per_s"]
+        r["ratio_vs_numpy"] = r["steps_per_s"] / base["steps_per_s"]
+        r["ratio_vs_reference"] = r["steps_per_s"] / ref["steps_per_s"]
+        r["cost_vs_B256"] = ref_row["steps_per_s"] / r["steps_per_s"]
+        r["passages_per_s"] = r["steps_per_s"] / passage
+        r["ms_per_passage"] = 1e3 / r["passages_per_s"]
+        r["gflops"] = r["steps_per_s"] * ops["flops"] / 1e9
+        r["share_of_dgemm"] = r["gflops"] / peak["dgemm_gflops"]
+        r["gbs_walked"] = r["steps_per_s"] * ops["bytes"] / 1e9
     comp = {} if args.no_compile else compile_times()
     if args.irregularity_batch:
         B = args.irregularity_batch
@@ -170,24 +211,36 @@ def main() -> None:
             bytes_per_instance_psd=rough["bytes_per_instance"])
     if args.montecarlo:
         comp["montecarlo"] = time_montecarlo(args.montecarlo)
-    sc = bench_scenario(args.steps)
     sys.stdout.flush()
     os.dup2(stdout_fd, 1)
     report = dict(
         case=dict(scenario=str(CASE.relative_to(ROOT)), speed_kmh=320.0, dt_s=sc.numerics.dt,
                   element_length_m=sc.numerics.element_length, steps=args.steps,
-                  threads=os.environ.get("TMEM_THREADS", str(os.cpu_count()))),
-        reference=ref, taichi=rows, **comp)
+                  threads=os.environ.get("TMEM_THREADS", str(os.cpu_count())),
+                  montecarlo_passage_steps=passage),
+        numpy_baseline=base, reference=ref, taichi=rows, op_count=ops, machine_peak=peak,
+        **comp)
     if args.json:
-        print(json.dumps(report, indent=2))
+        print(json.dumps(report, indent=2, default=float))
         return
-    print(f"reference path (NumPy/SciPy): {ref['steps_per_s']:.1f} steps/s "
-          f"({ref['steps']} steps in {ref['wall_s']:.1f} s)")
-    print(f"{'B':>6} {'inst-steps/s':>13} {'w/ setup':>10} {'ratio':>8} {'cost/B256':>9} "
-          f"{'kB/inst':>8}")
+    print(f"NumPy/SciPy baseline (one instance, same step): {base['steps_per_s']:.0f} steps/s; "
+          f"peak force per wheel within {base['max_rel_diff_vs_engine']:.0e} of the engine's")
+    print(f"reference path (all-implicit Newmark + Newton): {ref['steps_per_s']:.1f} steps/s")
+    print(f"{'B':>6} {'inst-steps/s':>13} {'w/ setup':>10} {'x NumPy':>8} {'x ref':>7} "
+          f"{'cost/B256':>9} {'kB/inst':>8} {'passages/s':>10} {'ms/pass':>8} {'GFLOP/s':>8}")
     for r in rows:
         print(f"{r['B']:>6} {r['steps_per_s']:>13.0f} {r['steps_per_s_with_setup']:>10.0f} "
-              f"{r['ratio']:>8.0f} {r['cost_vs_B256']:>9.2f} {r['bytes_per_instance'] / 1e3:>8.1f}")
+              f"{r['ratio_vs_numpy']:>8.1f} {r['ratio_vs_reference']:>7.0f} "
+              f"{r['cost_vs_B256']:>9.2f} {r['bytes_per_instance'] / 1e3:>8.1f} "
+              f"{r['passages_per_s']:>10.1f} {r['ms_per_passage']:>8.1f} {r['gflops']:>8.2f}")
+    best = max(rows, key=lambda r: r["steps_per_s"])
+    print(f"passage = {passage} steps (default Monte Carlo at 300 km/h, run-in included)")
+    print(f"op count: {ops['flops']:.0f} flops and {ops['bytes'] / 1e3:.1f} kB walked per "
+          f"instance-step ({ops['working_set_per_group'] / 1024:.0f} KiB per group of "
+          f"{LANES_} in cache); best row {best['gflops']:.2f} GFLOP/s = "
+          f"{100 * best['share_of_dgemm']:.0f} % of DGEMM's {peak['dgemm_gflops']:.1f} GFLOP/s, "
+          f"{best['gbs_walked']:.0f} GB/s walked (cache; STREAM from memory "
+          f"{peak['stream_gbs']:.1f} GB/s)")
     if "compile_cold_s" in comp:
         print(f"compile: cold {comp['compile_cold_s']:.1f} s, warm {comp['compile_warm_s']:.1f} s")
     if "irregularity" in comp:

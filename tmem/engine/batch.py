@@ -123,6 +123,12 @@ def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
     """
     done = [0] if done is None else done
     t0 = time.perf_counter()
+    # lanes of a group run the sleepers sleeper by sleeper over the union of their windows:
+    # neighbours in speed keep that union to the window (lanes never mix, so the order
+    # changes no number)
+    order = sorted(range(len(insts)), key=lambda k: (
+        insts[k].scenario.track.sleeper_spacing, insts[k].speed, insts[k].s_init))
+    insts = [insts[k] for k in order]
     first = insts[0]
     B = len(insts)
     g_active = n_groups(B)
@@ -251,7 +257,10 @@ def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
             frames=_frames(inst, rows, frame_every, *(f[k] for f in frames)) if frames else None,
             final_rail_deflection=final[k].copy() if final is not None else None,
         ))
-    return out
+    back = [None] * len(out)
+    for k, res in zip(order, out):
+        back[k] = res
+    return back
 
 
 def _frames(inst: Instance, rows: np.ndarray, every: int, rail, ys, yb) -> Frames:

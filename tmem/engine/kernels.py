@@ -2,9 +2,18 @@
 
 Every ``ti.`` call of tmem lives in this module. One kernel call advances a batch by a chunk of
 steps: parallel over groups of ``LANES`` instances (the outermost loop), serial in time inside,
-so a group's state stays in cache across steps. The rail arrays of a group are stored as
-``LANES``-wide vectors (instance b = LANES g + l is lane l of group g): the banded rail solve,
-the bulk of the work, runs as SIMD over the lanes; sleepers, contact and vehicle run per lane.
+so a group's state stays in cache across steps. The rail and sleeper arrays of a group are
+stored as ``LANES``-wide vectors (instance b = LANES g + l is lane l of group g): the banded
+rail solve and the sleeper phases run as SIMD over the lanes; contact and vehicle run per
+lane. A sleeper's slot is the same in every lane, so the sleeper phases walk the union of the
+lanes' windows sleeper by sleeper, and a lane takes the results only inside its own window
+(the batch puts instances of similar speed side by side, so the union is the window).
+
+Bitwise, a lane's numbers must not depend on its lane or its lane-mates (fast math lets the
+compiler contract and reorder differently where it vectorises only part of the lanes). So the
+SIMD phases start from lane-vector loads (``parv``, the per-instance parameters as lane
+vectors), gather per lane by loads only (no per-lane arithmetic in unrolled code), and compute
+each instance's sleeper window once per step (``wlo``, ``whi``) for every phase.
 
 Explicit-implicit step n -> n+1 (train position s = s_init + V t):
 
@@ -85,13 +94,11 @@ def init(threads: int | None = None, debug: bool | None = None) -> None:
 # ---------------------------------------------------------------------- laws (tmem.laws twins)
 @ti.func
 def support_force(d, dd, k2, c2, phi, gap, tl):
-    """Support force under a sleeper: tmem.laws.support_force."""
+    """Support force under a sleeper: tmem.laws.support_force (scalars or lane vectors,
+    branch-free)."""
     f = phi * (k2 * d + c2 * dd)
-    if tl != 0:
-        f = 0.0
-        if d > gap:
-            f = ti.max(0.0, phi * (k2 * (d - gap) + c2 * dd))
-    return f
+    f_tl = ti.select(d > gap, ti.max(0.0, phi * (k2 * (d - gap) + c2 * dd)), 0.0)
+    return ti.select(tl != 0, f_tl, f)
 
 
 # pure arithmetic: the kernels compile the NumPy modules' own functions
@@ -135,10 +142,9 @@ def slot_of(i, slots):
 
 @ti.func
 def snap_to_node(z):
-    """tmem.laws.snap_to_nodes: on a node up to round-off is on it (the element ahead)."""
-    if ti.abs(z - ti.round(z)) < NODE_SNAP:
-        z = ti.round(z)
-    return z
+    """tmem.laws.snap_to_nodes: on a node up to round-off is on it (the element ahead);
+    scalars or lane vectors."""
+    return ti.select(ti.abs(z - ti.round(z)) < NODE_SNAP, ti.round(z), z)
 
 
 @ti.kernel
@@ -250,14 +256,19 @@ class BatchEngine:
         self.Fv = ti.Vector.field(LANES, f64, shape=(G, nw))
         # per-instance scalars
         self.par = ti.field(f64, shape=(Bp, len(PARAMS)))
+        self.parv = ti.Vector.field(LANES, f64, shape=(G, len(PARAMS)))  # par, lanes
         self.ipar = ti.field(i32, shape=(Bp, len(IPARAMS)))
         self.S = ti.field(f64, shape=(Bp, nw, nw))
-        # sleeper slots
+        # sleeper slots, lanes (slot_of(i) is the same in every lane: the sleeper phases
+        # run as SIMD over the lanes of a group, sleeper by sleeper)
         names = "ys vs as_ yb vb ab P asn abn phi gap".split()
         for nm in names:
-            setattr(self, nm, ti.field(f64))
-        self.tl = ti.field(i32)
-        ti.root.dense(ti.ij, (Bp, ns)).place(*(getattr(self, nm) for nm in names), self.tl)
+            setattr(self, nm, vec())
+        self.tl = ti.Vector.field(LANES, i32)
+        ti.root.dense(ti.ij, (G, ns)).place(*(getattr(self, nm) for nm in names), self.tl)
+        # the sleeper window lo..hi of each instance at the step being taken (group_segment)
+        self.wlo = ti.field(i32, shape=Bp)
+        self.whi = ti.field(i32, shape=Bp)
         self.vidx = ti.field(i32, shape=(Bp, nv1))
         self.vphi = ti.field(f64, shape=(Bp, nv1))
         self.vgap = ti.field(f64, shape=(Bp, nv1))
@@ -384,19 +395,6 @@ class BatchEngine:
                 self.zw[b, j] = 0.0
                 self.fmax[b, j] = -ti.math.inf
                 self.fmin[b, j] = ti.math.inf
-            for i in range(self.ns):
-                self.ys[b, i] = slots[b, 0, i]
-                self.yb[b, i] = slots[b, 1, i]
-                self.as_[b, i] = slots[b, 2, i]
-                self.phi[b, i] = slots[b, 3, i]
-                self.gap[b, i] = slots[b, 4, i]
-                self.tl[b, i] = tl[b, i]
-                self.vs[b, i] = 0.0
-                self.vb[b, i] = 0.0
-                self.ab[b, i] = 0.0
-                self.P[b, i] = 0.0
-                self.asn[b, i] = 0.0
-                self.abn[b, i] = 0.0
             for k in range(self.nv):
                 self.vidx[b, k] = vidx[b, k]
                 self.vphi[b, k] = vphi[b, k]
@@ -421,6 +419,25 @@ class BatchEngine:
             self.div_value[b] = 0.0
             for r, c in ti.ndrange(self.nrec1, self.nch):
                 self.hist[b, r, c] = ti.math.nan
+        for g, k in ti.ndrange(self.G, self.npar):
+            for l in ti.static(range(LANES)):
+                self.parv[g, k][l] = par[g * LANES + l, k]
+        # sleeper slots: one task per group and slot (a lane store rewrites its vector)
+        for g, i in ti.ndrange(self.G, self.ns):
+            for l in ti.static(range(LANES)):
+                b = g * LANES + l
+                self.ys[g, i][l] = slots[b, 0, i]
+                self.yb[g, i][l] = slots[b, 1, i]
+                self.as_[g, i][l] = slots[b, 2, i]
+                self.phi[g, i][l] = slots[b, 3, i]
+                self.gap[g, i][l] = slots[b, 4, i]
+                self.tl[g, i][l] = tl[b, i]
+            self.vs[g, i] = ti.Vector([0.0] * LANES)
+            self.vb[g, i] = ti.Vector([0.0] * LANES)
+            self.ab[g, i] = ti.Vector([0.0] * LANES)
+            self.P[g, i] = ti.Vector([0.0] * LANES)
+            self.asn[g, i] = ti.Vector([0.0] * LANES)
+            self.abn[g, i] = ti.Vector([0.0] * LANES)
 
     @ti.kernel
     def upload_profiles(self, zp: ti.types.ndarray()):
@@ -451,35 +468,34 @@ class BatchEngine:
     # ------------------------------------------------------------------ helpers
     @ti.func
     def shape_y(self, xi, h, inv_h, phi, c):
-        """Deflection shape functions of the interdependent element (see tmem.rail) and
-        their r-derivatives at local coordinate xi; inv_h = 1 / h, c = 1 / (1 + phi)."""
+        """Deflection shape functions N0..N3 of the interdependent element (see tmem.rail)
+        and their r-derivatives D0..D3 at local coordinate xi (a scalar or a lane vector);
+        inv_h = 1 / h, c = 1 / (1 + phi)."""
         x2 = xi * xi
         x3 = x2 * xi
-        n = ti.Vector([
-            c * (2 * x3 - 3 * x2 - phi * xi + 1 + phi),
-            c * h * (x3 - (2 + phi / 2) * x2 + (1 + phi / 2) * xi),
-            c * (-2 * x3 + 3 * x2 + phi * xi),
-            c * h * (x3 - (1 - phi / 2) * x2 - (phi / 2) * xi),
-        ])
-        dn = ti.Vector([
-            c * inv_h * (6 * x2 - 6 * xi - phi),
-            c * (3 * x2 - (4 + phi) * xi + (1 + phi / 2)),
-            c * inv_h * (-6 * x2 + 6 * xi + phi),
-            c * (3 * x2 - (2 - phi) * xi - phi / 2),
-        ])
-        return n, dn
+        return (c * (2 * x3 - 3 * x2 - phi * xi + 1 + phi),
+                c * h * (x3 - (2 + phi / 2) * x2 + (1 + phi / 2) * xi),
+                c * (-2 * x3 + 3 * x2 + phi * xi),
+                c * h * (x3 - (1 - phi / 2) * x2 - (phi / 2) * xi),
+                c * inv_h * (6 * x2 - 6 * xi - phi),
+                c * (3 * x2 - (4 + phi) * xi + (1 + phi / 2)),
+                c * inv_h * (-6 * x2 + 6 * xi + phi),
+                c * (3 * x2 - (2 - phi) * xi - phi / 2))
 
     @ti.func
     def layer_rate(self, b, r):
-        """Absorbing-layer damping rate alpha(r) [1/s] (tmem.rail.absorbing_rate)."""
+        """Absorbing-layer damping rate alpha(r) [1/s] (tmem.rail.absorbing_rate) at r (a
+        lane vector), with instance b's layers. The power is taken lane by lane: a vector
+        pow may take another path when any lane is special, and then a lane's bits would
+        depend on its lane-mates."""
         L = self.par[b, PIDX["lay_len"]]
         depth = ti.max(ti.max(self.par[b, PIDX["r_rear"]] + L - r,
                               r - (self.par[b, PIDX["r_front"]] - L)), 0.0)
-        alpha = 0.0
-        if depth > 0.0:
-            alpha = self.par[b, PIDX["lay_rate"]] * ti.pow(ti.min(depth / L, 1.0),
-                                                           self.par[b, PIDX["lay_pow"]])
-        return alpha
+        x = ti.min(depth / L, 1.0)
+        px = ti.Vector([0.0] * LANES)
+        for l in ti.static(range(LANES)):
+            px[l] = ti.pow(x[l], self.par[b, PIDX["lay_pow"]])
+        return ti.select(depth > 0.0, self.par[b, PIDX["lay_rate"]] * px, 0.0)
 
     @ti.func
     def profile_at(self, b, x):
@@ -513,17 +529,26 @@ class BatchEngine:
         return slot_of(i, self.ns)
 
     @ti.func
-    def segment(self, b, s1):
-        """Indices lo..hi of the sleepers inside the truncated segment at train position s1."""
-        Ls = self.par[b, PIDX["Ls"]]
-        lo = ti.cast(ti.floor((s1 + self.par[b, PIDX["r_rear"]]) / Ls), ti.i32) + 1
-        hi = ti.cast(ti.floor((s1 + self.par[b, PIDX["r_front"]]) / Ls), ti.i32)
-        if hi * Ls - s1 >= self.par[b, PIDX["r_front"]]:
-            hi -= 1
-        if self.ipar[b, IIDX["sleepers"]] == 0:
-            lo = 0
-            hi = -1
-        return lo, hi
+    def group_segment(self, g, n):
+        """Sleepers lo..hi inside the truncated segment of each lane of group g at step n + 1
+        (train positions s1), into wlo, whi: computed once per step, as lane vectors, so
+        every phase and every lane sees the same window."""
+        b0 = g * LANES
+        s1 = self.lane_vector(g, "s_init") + self.lane_vector(g, "V") * (
+            ti.cast(n + 1, ti.f64) * self.par[b0, PIDX["dt"]])
+        Ls = self.lane_vector(g, "Ls")
+        r_front = self.par[b0, PIDX["r_front"]]
+        lo = ti.cast(ti.floor((s1 + self.par[b0, PIDX["r_rear"]]) / Ls), ti.i32) + 1
+        hi = ti.cast(ti.floor((s1 + r_front) / Ls), ti.i32)
+        hi -= ti.select(hi * Ls - s1 >= r_front, 1, 0)
+        for l in ti.static(range(LANES)):
+            b = b0 + l
+            if self.ipar[b, IIDX["sleepers"]] == 0:
+                self.wlo[b] = 0
+                self.whi[b] = -1
+            else:
+                self.wlo[b] = lo[l]
+                self.whi[b] = hi[l]
 
     @ti.func
     def s_at(self, b, n):
@@ -533,22 +558,22 @@ class BatchEngine:
     # ------------------------------------------------------------------ per-lane phases
     @ti.func
     def lane_predict(self, g, l, n):
-        """Steps 1-3 for instance b = lane l of group g: sleepers, pads, vehicle predictor."""
+        """Step 1 and the vehicle's part of steps 2-3 for instance b = lane l of group g:
+        sleepers entering the segment, vehicle predictor, suspension forces on the wheels."""
         b = g * LANES + l
         dt = self.par[b, PIDX["dt"]]
         half = 0.5 * dt * dt
-        V = self.par[b, PIDX["V"]]
-        s1 = self.s_at(b, n + 1)
-        lo, hi = self.segment(b, s1)
+        lo = self.wlo[b]
+        hi = self.whi[b]
         hprev = self.ipar[b, IIDX["hi_prev"]]
         for i in range(ti.max(hprev + 1, lo), hi + 1):
             sl = self.slot(i)
-            self.ys[b, sl] = self.par[b, PIDX["ys_far"]]
-            self.vs[b, sl] = 0.0
-            self.as_[b, sl] = 0.0
-            self.yb[b, sl] = self.par[b, PIDX["yb_far"]]
-            self.vb[b, sl] = 0.0
-            self.ab[b, sl] = 0.0
+            self.ys[g, sl][l] = self.par[b, PIDX["ys_far"]]
+            self.vs[g, sl][l] = 0.0
+            self.as_[g, sl][l] = 0.0
+            self.yb[g, sl][l] = self.par[b, PIDX["yb_far"]]
+            self.vb[g, sl][l] = 0.0
+            self.ab[g, sl][l] = 0.0
             ph = 1.0
             gp = 0.0
             tl = self.ipar[b, IIDX["tensionless"]]
@@ -557,56 +582,11 @@ class BatchEngine:
                     ph = self.vphi[b, k]
                     gp = self.vgap[b, k]
                     tl = 1
-            self.phi[b, sl] = ph
-            self.gap[b, sl] = gp
-            self.tl[b, sl] = tl
+            self.phi[g, sl][l] = ph
+            self.gap[g, sl][l] = gp
+            self.tl[g, sl][l] = tl
         if hi > hprev:
             self.ipar[b, IIDX["hi_prev"]] = hi
-        h = self.par[b, PIDX["h"]]
-        phi_r = self.par[b, PIDX["phi"]]
-        r_rear = self.par[b, PIDX["r_rear"]]
-        Ls = self.par[b, PIDX["Ls"]]
-        k1 = self.par[b, PIDX["k1"]]
-        c1 = self.par[b, PIDX["c1"]]
-        yr_far = self.par[b, PIDX["yr_far"]]
-        EI = self.par[b, PIDX["EI"]]
-        kGA = self.par[b, PIDX["kGA"]]
-        n_el = self.ipar[b, IIDX["n_elem"]]
-        inv_h = self.par[b, PIDX["inv_h"]]
-        cphi = self.par[b, PIDX["cphi"]]
-        ns = self.ns
-        sl = self.slot(lo)
-        for i in range(lo, hi + 1):
-            vsp = self.vs[b, sl] + dt * self.as_[b, sl]
-            ys = self.ys[b, sl] + dt * self.vs[b, sl] + half * self.as_[b, sl]
-            self.ys[b, sl] = ys
-            self.yb[b, sl] = self.yb[b, sl] + dt * self.vb[b, sl] + half * self.ab[b, sl]
-            # on a node up to round-off: always the element ahead (tmem.laws.snap_to_nodes)
-            z = snap_to_node((i * Ls - s1 - r_rear) * inv_h)
-            e = ti.min(ti.max(ti.cast(ti.floor(z), ti.i32), 0), n_el - 1)
-            N, dN = self.shape_y(z - e, h, inv_h, phi_r, cphi)
-            p0 = 2 * e + HB
-            yr = yr_far
-            vr = 0.0
-            sr = 0.0
-            for k in ti.static(range(4)):
-                uk = self.u[g, p0 + k][l]
-                vk = self.v[g, p0 + k][l]
-                ak = self.a[g, p0 + k][l]
-                up = uk + dt * vk + half * ak
-                yr += N[k] * up
-                sr += dN[k] * up
-                vr += N[k] * (vk + dt * ak)
-            # Eq. 1a/1c at the rail point w = N u - g P (the pad in series with the rail's
-            # in-element compliance g: exact statics; tmem.laws.pad_force)
-            gl, dgl = compliance(z - e, h, EI, kGA)
-            P = pad_force(yr, vr, sr, ys, vsp, k1, c1, V, gl, dgl)
-            self.P[b, sl] = P
-            for k in ti.static(range(4)):
-                self.R[g, p0 + k][l] -= N[k] * P
-            sl += 1
-            if sl == ns:
-                sl = 0
         # vehicle: Taylor predictor of all DOFs, suspension forces on the wheels
         nd = self.nd
         for k in range(nd):
@@ -618,6 +598,211 @@ class BatchEngine:
             for k in range(nd):
                 f -= self.Kv[b, r, k] * self.x[b, k] + self.Cv[b, r, k] * self.xdp[b, k]
             self.fw[b, j] = f
+
+    @ti.func
+    def lane_vector(self, g, name: ti.template()):
+        """The float parameter ``name`` of the LANES instances of group g, as a lane vector."""
+        return self.parv[g, PIDX[name]]
+
+    @ti.func
+    def group_window(self, g):
+        """Sleeper windows of the lanes of group g (wlo, whi as lane vectors), the lanes
+        whose sleeper phases run (not diverged), and the union LO..HI of the running lanes'
+        windows (empty: LO > HI)."""
+        lo = ti.Vector([0] * LANES)
+        hi = ti.Vector([0] * LANES)
+        run = ti.Vector([0] * LANES)
+        LO = 1 << 30
+        HI = -(1 << 30)
+        for l in ti.static(range(LANES)):
+            b = g * LANES + l
+            lo[l] = self.wlo[b]
+            hi[l] = self.whi[b]
+            if self.ipar[b, IIDX["diverged"]] == 0:
+                run[l] = 1
+                if lo[l] <= hi[l]:
+                    LO = ti.min(LO, lo[l])
+                    HI = ti.max(HI, hi[l])
+        return lo, hi, run, LO, HI
+
+    @ti.func
+    def group_predict(self, g, n):
+        """Steps 2-3 for the sleepers of group g, SIMD over its lanes: sleeper by sleeper
+        of the union of the lanes' windows (a lane takes the results only inside its own
+        window), Taylor predictor of sleepers and ballast masses, pad forces from the rail's
+        predicted state (gathered per lane), scattered onto the rail's load per lane."""
+        b0 = g * LANES
+        dt = self.par[b0, PIDX["dt"]]
+        half = 0.5 * dt * dt
+        # batch-wide (mesh and rail section are part of the batch's structure)
+        h = self.par[b0, PIDX["h"]]
+        phi_r = self.par[b0, PIDX["phi"]]
+        r_rear = self.par[b0, PIDX["r_rear"]]
+        EI = self.par[b0, PIDX["EI"]]
+        kGA = self.par[b0, PIDX["kGA"]]
+        inv_h = self.par[b0, PIDX["inv_h"]]
+        cphi = self.par[b0, PIDX["cphi"]]
+        n_el = self.ipar[b0, IIDX["n_elem"]]
+        # per lane
+        V = self.lane_vector(g, "V")
+        Ls = self.lane_vector(g, "Ls")
+        k1 = self.lane_vector(g, "k1")
+        c1 = self.lane_vector(g, "c1")
+        yr_far = self.lane_vector(g, "yr_far")
+        s1 = self.lane_vector(g, "s_init") + self.lane_vector(g, "V") * (
+            ti.cast(n + 1, ti.f64) * self.par[b0, PIDX["dt"]])
+        lo, hi, run, LO, HI = self.group_window(g)
+        for i in range(LO, HI + 1):
+            sl = self.slot(i)
+            act = run & (i >= lo) & (i <= hi)
+            vs = self.vs[g, sl]
+            as_ = self.as_[g, sl]
+            vsp = vs + dt * as_
+            ys = self.ys[g, sl] + dt * vs + half * as_
+            yb = self.yb[g, sl] + dt * self.vb[g, sl] + half * self.ab[g, sl]
+            # on a node up to round-off: always the element ahead (tmem.laws.snap_to_nodes)
+            z = snap_to_node((i * Ls - s1 - r_rear) * inv_h)
+            e = ti.min(ti.max(ti.cast(ti.floor(z), ti.i32), 0), n_el - 1)
+            xi = z - e
+            N0, N1, N2, N3, D0, D1, D2, D3 = self.shape_y(xi, h, inv_h, phi_r, cphi)
+            # the rail's state at the element's 4 DOFs, gathered per lane (loads only: the
+            # arithmetic is the same instructions for every lane)
+            U0 = ti.Vector([0.0] * LANES)
+            U1 = ti.Vector([0.0] * LANES)
+            U2 = ti.Vector([0.0] * LANES)
+            U3 = ti.Vector([0.0] * LANES)
+            W0 = ti.Vector([0.0] * LANES)
+            W1 = ti.Vector([0.0] * LANES)
+            W2 = ti.Vector([0.0] * LANES)
+            W3 = ti.Vector([0.0] * LANES)
+            A0 = ti.Vector([0.0] * LANES)
+            A1 = ti.Vector([0.0] * LANES)
+            A2 = ti.Vector([0.0] * LANES)
+            A3 = ti.Vector([0.0] * LANES)
+            for l in ti.static(range(LANES)):
+                p0 = 2 * e[l] + HB
+                U0[l] = self.u[g, p0][l]
+                U1[l] = self.u[g, p0 + 1][l]
+                U2[l] = self.u[g, p0 + 2][l]
+                U3[l] = self.u[g, p0 + 3][l]
+                W0[l] = self.v[g, p0][l]
+                W1[l] = self.v[g, p0 + 1][l]
+                W2[l] = self.v[g, p0 + 2][l]
+                W3[l] = self.v[g, p0 + 3][l]
+                A0[l] = self.a[g, p0][l]
+                A1[l] = self.a[g, p0 + 1][l]
+                A2[l] = self.a[g, p0 + 2][l]
+                A3[l] = self.a[g, p0 + 3][l]
+            # Taylor predictor of the rail there
+            V0 = W0 + dt * A0
+            V1 = W1 + dt * A1
+            V2 = W2 + dt * A2
+            V3 = W3 + dt * A3
+            U0 = U0 + dt * W0 + half * A0
+            U1 = U1 + dt * W1 + half * A1
+            U2 = U2 + dt * W2 + half * A2
+            U3 = U3 + dt * W3 + half * A3
+            yr = yr_far + N0 * U0 + N1 * U1 + N2 * U2 + N3 * U3
+            sr = D0 * U0 + D1 * U1 + D2 * U2 + D3 * U3
+            vr = N0 * V0 + N1 * V1 + N2 * V2 + N3 * V3
+            # Eq. 1a/1c at the rail point w = N u - g P (the pad in series with the rail's
+            # in-element compliance g: exact statics; tmem.laws.pad_force)
+            gl, dgl = compliance(xi, h, EI, kGA)
+            P = pad_force(yr, vr, sr, ys, vsp, k1, c1, V, gl, dgl)
+            on = act != 0
+            self.ys[g, sl] = ti.select(on, ys, self.ys[g, sl])
+            self.yb[g, sl] = ti.select(on, yb, self.yb[g, sl])
+            self.P[g, sl] = ti.select(on, P, self.P[g, sl])
+            F0 = N0 * P
+            F1 = N1 * P
+            F2 = N2 * P
+            F3 = N3 * P
+            for l in ti.static(range(LANES)):
+                if act[l] != 0:
+                    p0 = 2 * e[l] + HB
+                    self.R[g, p0][l] = self.R[g, p0][l] - F0[l]
+                    self.R[g, p0 + 1][l] = self.R[g, p0 + 1][l] - F1[l]
+                    self.R[g, p0 + 2][l] = self.R[g, p0 + 2][l] - F2[l]
+                    self.R[g, p0 + 3][l] = self.R[g, p0 + 3][l] - F3[l]
+
+    @ti.func
+    def group_correct(self, g, n):
+        """Step 5 for the sleepers and ballast masses of group g, SIMD over its lanes: new
+        accelerations from the step's pad forces (velocity Verlet), their bounds, the
+        trapezoidal velocities (absorbing layers' damping implicit)."""
+        b0 = g * LANES
+        dt = self.par[b0, PIDX["dt"]]
+        k2 = self.lane_vector(g, "k2")
+        c2 = self.lane_vector(g, "c2")
+        k3 = self.lane_vector(g, "k3")
+        c3 = self.lane_vector(g, "c3")
+        kbs = self.lane_vector(g, "kbs")
+        cbs = self.lane_vector(g, "cbs")
+        ms_inv = self.lane_vector(g, "ms_inv")
+        mb_inv = self.lane_vector(g, "mb_inv")
+        Ls = self.lane_vector(g, "Ls")
+        gs = self.lane_vector(g, "gs")
+        gb = self.lane_vector(g, "gb")
+        yb_far = self.lane_vector(g, "yb_far")
+        dlim = ti.Vector([self.lim[b0 + l, LIDX["track"]] for l in ti.static(range(LANES))])
+        s1 = self.lane_vector(g, "s_init") + self.lane_vector(g, "V") * (
+            ti.cast(n + 1, ti.f64) * self.par[b0, PIDX["dt"]])
+        lo, hi, run, LO, HI = self.group_window(g)
+        ns = self.ns
+        zero = ti.Vector([0.0] * LANES)
+        for i in range(LO, HI + 1):
+            sl = self.slot(i)
+            act = run & (i >= lo) & (i <= hi)
+            vsp = self.vs[g, sl] + dt * self.as_[g, sl]
+            vbp = self.vb[g, sl] + dt * self.ab[g, sl]
+            yb = self.yb[g, sl]
+            f = support_force(self.ys[g, sl] - yb, vsp - vbp, k2, c2, self.phi[g, sl],
+                              self.gap[g, sl], self.tl[g, sl])
+            asn = (self.P[g, sl] - f + gs) * ms_inv
+            sll = sl - 1
+            if sll < 0:
+                sll = ns - 1
+            slr = sl + 1
+            if slr == ns:
+                slr = 0
+            left = i > lo
+            right = i < hi
+            ybl = ti.select(left, self.yb[g, sll], yb_far)
+            vbl = ti.select(left, self.vb[g, sll] + dt * self.ab[g, sll], zero)
+            ybr = ti.select(right, self.yb[g, slr], yb_far)
+            vbr = ti.select(right, self.vb[g, slr] + dt * self.ab[g, slr], zero)
+            # Eq. 1d: support, subgrade, shear coupling to the neighbouring ballast masses
+            fb = f - k3 * yb - c3 * vbp - kbs * (2 * yb - ybl - ybr) - cbs * (2 * vbp - vbl - vbr) + gb
+            on = act != 0
+            self.asn[g, sl] = ti.select(on, asn, self.asn[g, sl])
+            self.abn[g, sl] = ti.select(on, fb * mb_inv, self.abn[g, sl])
+        for i in range(LO, HI + 1):
+            sl = self.slot(i)
+            act = run & (i >= lo) & (i <= hi)
+            ys = self.ys[g, sl]
+            yb = self.yb[g, sl]
+            for l in ti.static(range(LANES)):
+                if act[l] != 0:
+                    if not self.bounded(ys[l], dlim[l]):
+                        self.trip(b0 + l, DIV_SLEEPER, n, ys[l])
+                    if not self.bounded(yb[l], dlim[l]):
+                        self.trip(b0 + l, DIV_BALLAST, n, yb[l])
+            # in an absorbing layer the sleeper and the ballast mass are damped at the rail's
+            # rate alpha too (mass-proportional, tmem.rail), trapezoidal in the new velocity:
+            # v1 = v0 + dt/2 (a0 + a* - alpha v1), stable for any alpha dt
+            alpha = zero
+            if ti.static(self.layer):
+                alpha = self.layer_rate(b0, i * Ls - s1)
+            q = 1.0 / (1.0 + 0.5 * dt * alpha)
+            asn = self.asn[g, sl]
+            abn = self.abn[g, sl]
+            vs1 = (self.vs[g, sl] + 0.5 * dt * (self.as_[g, sl] + asn)) * q
+            vb1 = (self.vb[g, sl] + 0.5 * dt * (self.ab[g, sl] + abn)) * q
+            on = act != 0
+            self.vs[g, sl] = ti.select(on, vs1, self.vs[g, sl])
+            self.as_[g, sl] = ti.select(on, asn - alpha * vs1, self.as_[g, sl])
+            self.vb[g, sl] = ti.select(on, vb1, self.vb[g, sl])
+            self.ab[g, sl] = ti.select(on, abn - alpha * vb1, self.ab[g, sl])
 
     @ti.func
     def lane_contact(self, g, l, n):
@@ -668,8 +853,8 @@ class BatchEngine:
 
     @ti.func
     def lane_correct(self, g, l, n):
-        """Step 5 and statistics: wheels' Newmark update, sleepers, ballast and upper vehicle
-        accelerations (velocity Verlet), records."""
+        """Step 5 and statistics: wheels' Newmark update, upper vehicle accelerations
+        (velocity Verlet), records (the sleepers' part is group_correct)."""
         b = g * LANES + l
         dt = self.par[b, PIDX["dt"]]
         a0 = self.par[b, PIDX["a0"]]
@@ -689,71 +874,8 @@ class BatchEngine:
                 self.x[b, r] = un
                 self.xdp[b, r] = self.xd[b, r]
         s1 = self.s_at(b, n + 1)
-        lo, hi = self.segment(b, s1)
-        k2 = self.par[b, PIDX["k2"]]
-        c2 = self.par[b, PIDX["c2"]]
-        k3 = self.par[b, PIDX["k3"]]
-        c3 = self.par[b, PIDX["c3"]]
-        kbs = self.par[b, PIDX["kbs"]]
-        cbs = self.par[b, PIDX["cbs"]]
-        ms_inv = self.par[b, PIDX["ms_inv"]]
-        mb_inv = self.par[b, PIDX["mb_inv"]]
-        Ls = self.par[b, PIDX["Ls"]]
-        gs = self.par[b, PIDX["gs"]]
-        gb = self.par[b, PIDX["gb"]]
-        yb_far = self.par[b, PIDX["yb_far"]]
-        ns = self.ns
-        sl = self.slot(lo)
-        for i in range(lo, hi + 1):
-            vsp = self.vs[b, sl] + dt * self.as_[b, sl]
-            vbp = self.vb[b, sl] + dt * self.ab[b, sl]
-            f = support_force(self.ys[b, sl] - self.yb[b, sl], vsp - vbp, k2, c2,
-                             self.phi[b, sl], self.gap[b, sl], self.tl[b, sl])
-            self.asn[b, sl] = (self.P[b, sl] - f + gs) * ms_inv
-            ybl = yb_far
-            vbl = 0.0
-            ybr = yb_far
-            vbr = 0.0
-            if i > lo:
-                sll = sl - 1
-                if sll < 0:
-                    sll = ns - 1
-                ybl = self.yb[b, sll]
-                vbl = self.vb[b, sll] + dt * self.ab[b, sll]
-            slr = sl + 1
-            if slr == ns:
-                slr = 0
-            if i < hi:
-                ybr = self.yb[b, slr]
-                vbr = self.vb[b, slr] + dt * self.ab[b, slr]
-            yb = self.yb[b, sl]
-            # Eq. 1d: support, subgrade, shear coupling to the neighbouring ballast masses
-            fb = f - k3 * yb - c3 * vbp - kbs * (2 * yb - ybl - ybr) - cbs * (2 * vbp - vbl - vbr) + gb
-            self.abn[b, sl] = fb * mb_inv
-            sl = slr
-        dlim = self.lim[b, LIDX["track"]]
-        sl = self.slot(lo)
-        for i in range(lo, hi + 1):
-            if not self.bounded(self.ys[b, sl], dlim):
-                self.trip(b, DIV_SLEEPER, n, self.ys[b, sl])
-            if not self.bounded(self.yb[b, sl], dlim):
-                self.trip(b, DIV_BALLAST, n, self.yb[b, sl])
-            # in an absorbing layer the sleeper and the ballast mass are damped at the rail's
-            # rate alpha too (mass-proportional, tmem.rail), trapezoidal in the new velocity:
-            # v1 = v0 + dt/2 (a0 + a* - alpha v1), stable for any alpha dt
-            alpha = 0.0
-            if ti.static(self.layer):
-                alpha = self.layer_rate(b, i * Ls - s1)
-            q = 1.0 / (1.0 + 0.5 * dt * alpha)
-            vs1 = (self.vs[b, sl] + 0.5 * dt * (self.as_[b, sl] + self.asn[b, sl])) * q
-            self.vs[b, sl] = vs1
-            self.as_[b, sl] = self.asn[b, sl] - alpha * vs1
-            vb1 = (self.vb[b, sl] + 0.5 * dt * (self.ab[b, sl] + self.abn[b, sl])) * q
-            self.vb[b, sl] = vb1
-            self.ab[b, sl] = self.abn[b, sl] - alpha * vb1
-            sl += 1
-            if sl == ns:
-                sl = 0
+        lo = self.wlo[b]
+        hi = self.whi[b]
         for r in range(nq):
             f = self.fg[b, r]
             for k in range(nd):
@@ -787,7 +909,7 @@ class BatchEngine:
             for k in range(nv):
                 i = self.vidx[b, k]
                 if i >= lo and i <= hi:
-                    self.vmax[b] = ti.max(self.vmax[b], self.ys[b, self.slot(i)])
+                    self.vmax[b] = ti.max(self.vmax[b], self.ys[g, self.slot(i)][l])
             m = n + 1 - rec_start
             rec_every = self.ipar[b, IIDX["rec_every"]]
             if m % rec_every == 0:
@@ -807,8 +929,8 @@ class BatchEngine:
                         val = ti.math.nan
                         valb = ti.math.nan
                         if i >= lo and i <= hi:
-                            val = self.ys[b, self.slot(i)]
-                            valb = self.yb[b, self.slot(i)]
+                            val = self.ys[g, self.slot(i)][l]
+                            valb = self.yb[g, self.slot(i)][l]
                         self.hist[b, row, self.col_void_sleeper_displacement + k] = val
                         self.hist[b, row, self.col_void_ballast_displacement + k] = valb
                     for r in range(nq):
@@ -820,8 +942,8 @@ class BatchEngine:
                         for k in range(self.n // 2):
                             self.fr_rail[b, fr, k] = self.u[g, 2 * k + HB][l] + yr_far
                         for k in range(self.ns):
-                            self.fr_ys[b, fr, k] = self.ys[b, k]
-                            self.fr_yb[b, fr, k] = self.yb[b, k]
+                            self.fr_ys[b, fr, k] = self.ys[g, k][l]
+                            self.fr_yb[b, fr, k] = self.yb[g, k][l]
 
     # ------------------------------------------------------------------ one step of a group
     @ti.func
@@ -839,11 +961,13 @@ class BatchEngine:
         swv = ti.Vector([self.par[b0 + l, PIDX["sw"]] for l in ti.static(range(LANES))])
         cfv = ti.Vector([self.par[b0 + l, PIDX["cf"]] for l in ti.static(range(LANES))])
         nr = self.n
+        self.group_segment(g, n)
         for p in range(nr):
             self.R[g, p + HB] = swv * self.grav[p]
         for l in range(LANES):
             if self.ipar[b0 + l, IIDX["diverged"]] == 0:
                 self.lane_predict(g, l, n)
+        self.group_predict(g, n)
         # rail: right-hand side fused with the forward sweep of the banded LU solve
         y1 = ti.Vector([0.0] * LANES)
         y2 = ti.Vector([0.0] * LANES)
@@ -901,6 +1025,8 @@ class BatchEngine:
         for l in range(LANES):
             if not (self.finite(usum[l]) and umax[l] < self.lim[b0 + l, LIDX["track"]]):
                 self.trip(b0 + l, DIV_RAIL, n, umax[l] if self.finite(umax[l]) else usum[l])
+        self.group_correct(g, n)
+        for l in range(LANES):
             if self.ipar[b0 + l, IIDX["diverged"]] == 0:
                 self.lane_correct(g, l, n)
 

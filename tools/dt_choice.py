@@ -1,0 +1,103 @@
+"""The largest time step whose peak stays within a tolerance of the dt -> 0 limit, measured on
+a Monte Carlo scenario's own samples (or on a plain scenario).
+
+For ``--samples`` samples of the scenario (drawn as ``tmem montecarlo`` draws them: speed,
+voids, rail profile), the passage statistics (largest contact force over the passage, and
+near the voids) are computed at every ``--dt`` and at two fine steps dt_f and dt_f / 2. The
+scheme converges at first order in dt (tests/test_convergence.py), so the dt -> 0 limit of a
+statistic P is estimated as 2 P(dt_f / 2) - P(dt_f) (Richardson). Printed per dt: the largest
+and the mean relative error over the samples, and whether the largest is within ``--tol``;
+then the largest dt that is. The run-in can be checked the same way (``--run-in``: the error
+of the peak against the bundled run-in, at the bundled dt).
+
+    python tools/dt_choice.py                                   # default Monte Carlo
+    python tools/dt_choice.py scenarios/montecarlo_default.toml --samples 32 \\
+        --dt 8e-5 6.67e-5 5e-5 4e-5 --fine 1e-5
+    python tools/dt_choice.py scenarios/montecarlo_default.toml --run-in 6 9 12 15
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from tmem.ensemble import draw_sample, load_montecarlo, sample_scenario  # noqa: E402
+from tmem.simulate import run_batch  # noqa: E402
+
+
+def samples(path: str, n: int, overrides=()) -> list:
+    base, spec, _ = load_montecarlo(path, overrides)
+    return [sample_scenario(base, draw_sample(spec, i)) for i in range(n)]
+
+
+def with_numerics(scs: list, **changes) -> list:
+    return [dataclasses.replace(s, numerics=dataclasses.replace(s.numerics, **changes))
+            for s in scs]
+
+
+def peaks(scs: list) -> np.ndarray:
+    """(n, 2): largest contact force over the passage and near the voids [N]."""
+    res = run_batch(scs, record=False)
+    return np.array([[r.max_contact_force.max(), r.max_contact_force_near_voids] for r in res])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scenario", nargs="?", default=str(ROOT / "scenarios" / "montecarlo_default.toml"))
+    ap.add_argument("--samples", type=int, default=24)
+    ap.add_argument("--dt", type=float, nargs="+", default=[1e-4, 8e-5, 6.67e-5, 5e-5, 4e-5])
+    ap.add_argument("--fine", type=float, default=1e-5, help="dt_f (dt_f / 2 is run too)")
+    ap.add_argument("--tol", type=float, default=1e-3)
+    ap.add_argument("--run-in", type=float, nargs="*", default=None, metavar="M",
+                    help="instead: the peak's change with the run-in [m] at the bundled dt")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    args = ap.parse_args()
+    scs = samples(args.scenario, args.samples, args.set)
+    t0 = time.perf_counter()
+    if args.run_in is not None:
+        ref_in = max(args.run_in) * 2
+        # the passage starts at the same place whatever the run-in: only the start moves back
+        ref = peaks(with_numerics(scs, run_in=ref_in))
+        print(f"{args.samples} samples of {args.scenario}, dt {scs[0].numerics.dt:g} s; "
+              f"reference run-in {ref_in:g} m")
+        print(f"{'run-in [m]':>10} {'max err':>9} {'mean err':>9} {'near voids max':>15}")
+        for L in sorted(args.run_in):
+            p = peaks(with_numerics(scs, run_in=L))
+            err = np.abs(p / ref - 1)
+            print(f"{L:>10g} {100 * np.nanmax(err[:, 0]):>8.4f}% {100 * np.nanmean(err[:, 0]):>8.4f}% "
+                  f"{100 * np.nanmax(err[:, 1]):>14.4f}%")
+        print(f"({time.perf_counter() - t0:.0f} s)")
+        return
+    fine = peaks(with_numerics(scs, dt=args.fine))
+    finer = peaks(with_numerics(scs, dt=args.fine / 2))
+    limit = 2 * finer - fine
+    print(f"{args.samples} samples of {args.scenario}; dt -> 0 limit by Richardson from "
+          f"{args.fine:g} and {args.fine / 2:g} s (their own error: max "
+          f"{100 * np.nanmax(np.abs(finer / limit - 1)[:, 0]):.4f}% at {args.fine / 2:g} s)")
+    print(f"{'dt [s]':>9} {'max err':>9} {'mean err':>9} {'near voids max':>15}  within tol")
+    best = None
+    for dt in sorted(args.dt):
+        p = peaks(with_numerics(scs, dt=dt))
+        err = np.abs(p / limit - 1)
+        ok = bool(np.nanmax(err) <= args.tol)
+        if ok:
+            best = dt
+        print(f"{dt:>9.3g} {100 * np.nanmax(err[:, 0]):>8.4f}% {100 * np.nanmean(err[:, 0]):>8.4f}% "
+              f"{100 * np.nanmax(err[:, 1]):>14.4f}%  {'yes' if ok else 'no'}")
+    print(f"largest dt within {100 * args.tol:g} %: {best if best else 'none of those'} "
+          f"({time.perf_counter() - t0:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
