@@ -728,7 +728,7 @@ class BatchEngine:
     @ti.func
     def group_correct(self, g, n):
         """Step 5 for the sleepers and ballast masses of group g, SIMD over its lanes: new
-        accelerations from the step's pad forces (velocity Verlet), their bounds, the
+        accelerations from the step's pad forces (velocity Verlet), the
         trapezoidal velocities (absorbing layers' damping implicit)."""
         b0 = g * LANES
         dt = self.par[b0, PIDX["dt"]]
@@ -744,7 +744,6 @@ class BatchEngine:
         gs = self.lane_vector(g, "gs")
         gb = self.lane_vector(g, "gb")
         yb_far = self.lane_vector(g, "yb_far")
-        dlim = ti.Vector([self.lim[b0 + l, LIDX["track"]] for l in ti.static(range(LANES))])
         s1 = self.lane_vector(g, "s_init") + self.lane_vector(g, "V") * (
             ti.cast(n + 1, ti.f64) * self.par[b0, PIDX["dt"]])
         lo, hi, run, LO, HI = self.group_window(g)
@@ -779,14 +778,6 @@ class BatchEngine:
         for i in range(LO, HI + 1):
             sl = self.slot(i)
             act = run & (i >= lo) & (i <= hi)
-            ys = self.ys[g, sl]
-            yb = self.yb[g, sl]
-            for l in ti.static(range(LANES)):
-                if act[l] != 0:
-                    if not self.bounded(ys[l], dlim[l]):
-                        self.trip(b0 + l, DIV_SLEEPER, n, ys[l])
-                    if not self.bounded(yb[l], dlim[l]):
-                        self.trip(b0 + l, DIV_BALLAST, n, yb[l])
             # in an absorbing layer the sleeper and the ballast mass are damped at the rail's
             # rate alpha too (mass-proportional, tmem.rail), trapezoidal in the new velocity:
             # v1 = v0 + dt/2 (a0 + a* - alpha v1), stable for any alpha dt
@@ -876,6 +867,14 @@ class BatchEngine:
         s1 = self.s_at(b, n + 1)
         lo = self.wlo[b]
         hi = self.whi[b]
+        # the sleepers' and ballast masses' bounds (their step is group_correct's)
+        dlim = self.lim[b, LIDX["track"]]
+        for i in range(lo, hi + 1):
+            sl = self.slot(i)
+            if not self.bounded(self.ys[g, sl][l], dlim):
+                self.trip(b, DIV_SLEEPER, n, self.ys[g, sl][l])
+            if not self.bounded(self.yb[g, sl][l], dlim):
+                self.trip(b, DIV_BALLAST, n, self.yb[g, sl][l])
         for r in range(nq):
             f = self.fg[b, r]
             for k in range(nd):
