@@ -123,17 +123,11 @@ def compile_times() -> dict:
 def montecarlo_passage_steps(speed_kmh: float = 300.0) -> int:
     """Steps of one passage of the default Monte Carlo scenario at ``speed_kmh`` (run-in
     included), from its numerics."""
-    import tomllib
-
+    from tmem.ensemble import load_montecarlo
     from tmem.instance import build_instance
-    from tmem.scenario import scenario_from_dict
 
-    with open(MONTECARLO, "rb") as f:
-        data = tomllib.load(f)
-    for table in ("montecarlo", "sensitivity"):
-        data.pop(table, None)
-    data["speed_kmh"] = speed_kmh
-    return build_instance(scenario_from_dict(data, source=str(MONTECARLO))[0]).n_total
+    base, _, _ = load_montecarlo(MONTECARLO)
+    return build_instance(dataclasses.replace(base, speed=speed_kmh / 3.6)).n_total
 
 
 def time_montecarlo(samples: int) -> dict:
@@ -186,11 +180,11 @@ def main() -> None:
                        gs_sweeps=base["gs_sweeps"])
     peak = machine_peak()
     passage = montecarlo_passage_steps()
-    ref_row = next((r for r in rows if r["B"] == 256), rows[0])
+    b256 = next((r for r in rows if r["B"] == 256), rows[0])
     for r in rows:
         r["ratio_vs_numpy"] = r["steps_per_s"] / base["steps_per_s"]
         r["ratio_vs_reference"] = r["steps_per_s"] / ref["steps_per_s"]
-        r["cost_vs_B256"] = ref_row["steps_per_s"] / r["steps_per_s"]
+        r["cost_vs_B256"] = b256["steps_per_s"] / r["steps_per_s"]
         r["passages_per_s"] = r["steps_per_s"] / passage
         r["ms_per_passage"] = 1e3 / r["passages_per_s"]
         r["gflops"] = r["steps_per_s"] * ops["flops"] / 1e9

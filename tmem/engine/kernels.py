@@ -529,13 +529,19 @@ class BatchEngine:
         return slot_of(i, self.ns)
 
     @ti.func
+    def group_position(self, g, n):
+        """Train positions s1 of the lanes of group g after step n (a lane vector): the one
+        source of the sleeper phases' positions."""
+        return self.lane_vector(g, "s_init") + self.lane_vector(g, "V") * (
+            ti.cast(n + 1, ti.f64) * self.par[g * LANES, PIDX["dt"]])
+
+    @ti.func
     def group_segment(self, g, n):
         """Sleepers lo..hi inside the truncated segment of each lane of group g at step n + 1
         (train positions s1), into wlo, whi: computed once per step, as lane vectors, so
         every phase and every lane sees the same window."""
         b0 = g * LANES
-        s1 = self.lane_vector(g, "s_init") + self.lane_vector(g, "V") * (
-            ti.cast(n + 1, ti.f64) * self.par[b0, PIDX["dt"]])
+        s1 = self.group_position(g, n)
         Ls = self.lane_vector(g, "Ls")
         r_front = self.par[b0, PIDX["r_front"]]
         lo = ti.cast(ti.floor((s1 + self.par[b0, PIDX["r_rear"]]) / Ls), ti.i32) + 1
@@ -649,8 +655,7 @@ class BatchEngine:
         k1 = self.lane_vector(g, "k1")
         c1 = self.lane_vector(g, "c1")
         yr_far = self.lane_vector(g, "yr_far")
-        s1 = self.lane_vector(g, "s_init") + self.lane_vector(g, "V") * (
-            ti.cast(n + 1, ti.f64) * self.par[b0, PIDX["dt"]])
+        s1 = self.group_position(g, n)
         lo, hi, run, LO, HI = self.group_window(g)
         for i in range(LO, HI + 1):
             sl = self.slot(i)
@@ -744,8 +749,7 @@ class BatchEngine:
         gs = self.lane_vector(g, "gs")
         gb = self.lane_vector(g, "gb")
         yb_far = self.lane_vector(g, "yb_far")
-        s1 = self.lane_vector(g, "s_init") + self.lane_vector(g, "V") * (
-            ti.cast(n + 1, ti.f64) * self.par[b0, PIDX["dt"]])
+        s1 = self.group_position(g, n)
         lo, hi, run, LO, HI = self.group_window(g)
         ns = self.ns
         zero = ti.Vector([0.0] * LANES)
