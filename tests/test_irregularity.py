@@ -348,3 +348,79 @@ def test_reference_integrator_sees_the_same_profile():
     np.testing.assert_allclose(fast.irregularity, ref.irregularity, rtol=0, atol=1e-15)
     assert np.ptp(fast.irregularity) > 1e-4  # a real profile: 0.1 mm and more
     assert np.abs(fast.contact_force - ref.contact_force).max() < 1e-9 * LOAD
+
+
+# ------------------------------------------------------------------------ the running start
+RUN_IN_SAMPLES = (2, 6, 7)  # default Monte Carlo samples whose peaks remembered a rest start
+
+
+def test_running_start_removes_the_memory_of_the_start():
+    """On a random profile a run starts with the car body and bogies as they are after a long
+    run on it (tmem.instance._running_start), not at rest: the peak of a 15 m run-in is then
+    within 0.1 % (the accuracy the bundled numerics are chosen for) of a 60 m run-in's. Three
+    samples of the bundled Monte Carlo at dt = 1e-5 s, picked as those where the rest start
+    had left the most: measured 0.017, 0.002, 0.079 % (rest start: 0.17, 0.10, 0.15 %, at
+    least 1.5 times as far off: checked here too). Moving the start by a fraction of a step
+    alone changes these peaks by up to 0.03 %. The suspension's slowest mode decays at 3.8 /s
+    (22 m at 300 km/h), so a rest start needs some 30 m of run-in."""
+    from tmem.ensemble import draw_sample, load_montecarlo, sample_scenario
+    from tmem.simulate import run_instances
+
+    root = Path(__file__).resolve().parent.parent
+    base, spec, _ = load_montecarlo(root / "scenarios" / "montecarlo_default.toml",
+                                    ["numerics.dt_s=1e-5"])
+    scs = [sample_scenario(base, draw_sample(spec, k)) for k in RUN_IN_SAMPLES]
+
+    def with_run_in(run_in):
+        return [dataclasses.replace(s, numerics=dataclasses.replace(s.numerics, run_in=run_in))
+                for s in scs]
+
+    def at_rest(inst):  # the vehicle's upper DOFs in static equilibrium, nothing moving
+        veh = inst.vehicle
+        yw = inst.x0[veh.n_upper:]
+        inst.x0 = np.concatenate([veh.static_upper(yw), yw])
+        inst.xd0 = np.zeros_like(inst.xd0)
+        inst.xdd0 = np.zeros_like(inst.xdd0)
+        return inst
+
+    insts = ([build_instance(s) for s in with_run_in(60.0)]
+             + [build_instance(s) for s in with_run_in(15.0)]
+             + [at_rest(build_instance(s)) for s in with_run_in(15.0)])
+    assert all(np.any(i.xd0[:i.vehicle.n_upper] != 0.0) for i in insts[:6])
+    peaks = np.array([r.max_contact_force.max() for r in run_instances(insts, record=False)])
+    ref, running, rest = peaks[:3], peaks[3:6], peaks[6:]
+    e_running, e_rest = np.abs(running / ref - 1), np.abs(rest / ref - 1)
+    print("\nrun-in 15 m vs 60 m, peak error [%]: running start", (100 * e_running).round(3),
+          "rest start", (100 * e_rest).round(3))
+    assert e_running.max() < 1e-3, e_running
+    assert e_rest.max() > 1.5 * e_running.max(), (e_rest, e_running)
+
+
+def test_running_upper_is_the_steady_state_on_a_harmonic_profile():
+    """VehicleSystem.running_upper on wheels following a 20 m wave at 300 km/h (4.2 Hz, near
+    the car body's modes) equals the steady harmonic response of the upper DOFs,
+    q = Re[(K - w^2 M + i w C)_qq^-1 (-(K + i w C)_qw) w_hat e^(i w t)], to 1e-4 of its
+    amplitude, and the rates to 1e-3 of theirs (measured 2e-6 and 1.6e-4): the start from
+    static equilibrium has decayed (ten time constants of the slowest mode: e^-10 = 5e-5),
+    the input, linear over 0.5 ms steps, is exact to (w h)^2 / 12 ~ 1e-6 in displacement,
+    and the bogies' fast modes (515-790 /s) follow the wheels' rate, constant over each
+    step."""
+    from tmem.vehicle import RUN_UP_STEP_S, vehicle_system
+
+    sc = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "paper_4_2_case1.toml")[0]
+    veh = vehicle_system(sc.vehicle)
+    nq, V, lam, amp = veh.n_upper, 300 / 3.6, 20.0, 1e-3
+    T = veh.run_up_duration()
+    assert 2.0 < T < 3.0  # 10 / 3.76 /s
+    t = np.linspace(-T, 0.0, int(round(T / RUN_UP_STEP_S)) + 1)
+    om = 2 * math.pi * V / lam
+    phase = -2 * math.pi * veh.wheel_offsets / lam  # wheel j passes x a little later
+    w = amp * np.sin(om * t[:, None] + phase[None, :])
+    q, qd = veh.running_upper(w)
+    M = np.diag(veh.mass)
+    D = veh.K - om ** 2 * M + 1j * om * veh.C
+    w_hat = amp * np.exp(1j * phase) / 1j  # sin(om t + p) = Im(e^(i (om t + p)))
+    q_hat = np.linalg.solve(D[:nq, :nq], -(veh.K[:nq, nq:] + 1j * om * veh.C[:nq, nq:]) @ w_hat)
+    q_ss, qd_ss = q_hat.real, (1j * om * q_hat).real  # at t = 0
+    assert np.allclose(q, q_ss, rtol=0, atol=1e-4 * np.abs(q_hat).max()), (q, q_ss)
+    assert np.allclose(qd, qd_ss, rtol=0, atol=1e-3 * om * np.abs(q_hat).max()), (qd, qd_ss)

@@ -45,6 +45,8 @@ class Instance:
     yb0: np.ndarray
     as0: np.ndarray
     x0: np.ndarray  # vehicle DOFs, shape (nd,)
+    xd0: np.ndarray  # their rates
+    xdd0: np.ndarray  # and accelerations
     F0: np.ndarray  # contact forces, shape (n_wheels,)
     # a gridded rail profile (tmem.irregularity.profile_grid): x0 [m], dx [m], values [m]
     profile: tuple[float, float, np.ndarray] | None = None
@@ -153,7 +155,8 @@ def build_instance(sc: Scenario, vehicle: VehicleSystem | None = None,
         wheel_dofs=np.array([2 * k for k in mesh.wheel_nodes], dtype=np.int64),
         u0=np.zeros(mesh.n_dof), a0_rail=np.zeros(mesh.n_dof), sleeper_lo=0, sleeper_hi=-1,
         ys0=np.zeros(slots), yb0=np.zeros(slots), as0=np.zeros(slots),
-        x0=np.zeros(veh.n_dof), F0=veh.static_loads.copy(),
+        x0=np.zeros(veh.n_dof), xd0=np.zeros(veh.n_dof), xdd0=np.zeros(veh.n_dof),
+        F0=veh.static_loads.copy(),
         window=window if window is not None else void_window(sc),
     )
     inst.profile = rail_profile(sc, veh)
@@ -163,13 +166,53 @@ def build_instance(sc: Scenario, vehicle: VehicleSystem | None = None,
     inst.u0, inst.sleeper_lo, inst.sleeper_hi = st.u, st.lo, st.hi
     inst.ys0, inst.yb0, inst.x0, inst.F0 = st.ys.copy(), st.yb.copy(), st.x.copy(), st.F.copy()
     if sc.irregularity.kind != "none" and not veh.prescribed:
-        # the wheels stand on the profile, the car body and bogies in equilibrium on them
-        yw = st.x[veh.n_upper:] + inst.roughness(s_init - veh.wheel_offsets)
-        inst.x0 = np.concatenate([veh.static_upper(yw), yw])
+        _running_start(inst, st.x[veh.n_upper:])
     # accelerations that the moving-frame equations give in the static state at speed V
     inst.a0_rail = speed * st.acc_rail_v + speed * speed * st.acc_rail_v2
     inst.as0 = speed * st.acc_sleeper_v
     return inst
+
+
+def _running_start(inst: Instance, wheels_static: np.ndarray) -> None:
+    """The vehicle's state at the start of a run on a rail profile: the wheels on the
+    profile (at rest: a wheel on the track does not follow the short waves, and on a
+    roughness of 2 kHz starting it at V dz/dx left a transient the lightly damped track
+    kept), and the car body and bogies as they are after a long
+    run on it (tmem.vehicle.VehicleSystem.running_upper: wheels following the profile on a
+    rigid track, from static equilibrium some ten time constants of the slowest upper mode
+    earlier). Starting the upper DOFs at rest instead leaves a memory of the start that the
+    heavily damped suspension forgets slowly (a time constant of 0.27 s, 22 m at 300 km/h,
+    for the paper's vehicle): a run-in would have to be long. The track's own start
+    transient dies within a few metres."""
+    veh, V, s0 = inst.vehicle, inst.speed, inst.s_init
+    off = veh.wheel_offsets
+    nq = veh.n_upper
+    z_at = inst.roughness
+    if nq:
+        from .vehicle import RUN_UP_STEP_S
+
+        T = veh.run_up_duration()
+        t = np.linspace(-T, 0.0, int(round(T / RUN_UP_STEP_S)) + 1)
+        x = s0 + V * t[:, None] - off[None, :]  # the wheels' track positions, (N + 1, nw)
+        if inst.profile is not None:  # the run's grid covers the run only: the run-up's own
+            from .irregularity import profile_grid
+
+            x0, dx, zg = profile_grid(inst.scenario.irregularity, float(x.min()) - 1.0,
+                                      float(x.max()) + 1.0)
+            coef = laws.spline_coefficients(zg)
+            z_at = lambda xx: laws.profile_value(xx, x0, 1.0 / dx, coef)  # noqa: E731
+        w = z_at(x.ravel()).reshape(x.shape)
+        q, qd = veh.running_upper(w)
+        q = veh.static_upper(wheels_static) + q
+    else:
+        q = qd = np.zeros(0)
+    yw = wheels_static + inst.roughness(s0 - off)
+    inst.x0 = np.concatenate([q, yw])
+    inst.xd0 = np.concatenate([qd, np.zeros(len(off))])
+    # accelerations from the forces of that state (the contact forces stay the static ones)
+    f = veh.gravity - veh.K @ inst.x0 - veh.C @ inst.xd0
+    f[nq:] -= inst.F0
+    inst.xdd0 = f / veh.mass
 
 
 _BANDS_CACHE: dict = {}

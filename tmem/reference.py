@@ -86,7 +86,7 @@ class _Reference:
         a = np.zeros(N)
         x[:n], a[:n] = inst.u0, inst.a0_rail
         x[iS:iS + ns], x[iB:iB + ns], a[iS:iS + ns] = inst.ys0, inst.yb0, inst.as0
-        x[iV:] = inst.x0
+        x[iV:], v[iV:], a[iV:] = inst.x0, inst.xd0, inst.xdd0
         yr_far, ys_far, yb_far = inst.y_far
         hi_prev = inst.sleeper_hi
         nv = len(inst.scenario.voids)

@@ -65,6 +65,90 @@ class VehicleSystem:
         rhs = self.gravity[:nq] - self.K[:nq, nq:] @ wheel_disp
         return np.linalg.solve(self.K[:nq, :nq], rhs)
 
+    def upper_decay_rate(self) -> float:
+        """[1/s] the decay rate of the slowest mode of the upper DOFs on fixed wheels."""
+        nq = self.n_upper
+        minv = 1.0 / self.mass[:nq]
+        A = np.block([[np.zeros((nq, nq)), np.eye(nq)],
+                      [-minv[:, None] * self.K[:nq, :nq], -minv[:, None] * self.C[:nq, :nq]]])
+        return float(-np.max(np.linalg.eigvals(A).real))
+
+    def run_up_duration(self) -> float:
+        """[s] how long :meth:`running_upper` lets the vehicle run before the start."""
+        G, _ = _run_up_operator(self)
+        return (len(G) - 1) * RUN_UP_STEP_S
+
+    def running_upper(self, wheel_path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Upper DOFs q and their rates [m, rad, m/s, rad/s] of a vehicle that has run on
+        wheels following ``wheel_path`` (shape (N + 1, n_wheels) [m]: the wheels'
+        displacements from their static ones at the times -N h .. 0, h = RUN_UP_STEP_S,
+        N h = :meth:`run_up_duration`), starting from static equilibrium on its first row:
+        the state that the vehicle's slow, heavily damped modes reach on a rail profile, so
+        that a run starting there needs no long run-in. Deviations from ``static_upper``,
+        exact for wheels moving linearly between the rows."""
+        nq = self.n_upper
+        G, P = _run_up_operator(self)
+        w = np.asarray(wheel_path, dtype=float)
+        if w.shape != (len(G), self.n_wheels):
+            raise ValueError(f"wheel_path must have shape {(len(G), self.n_wheels)}, got {w.shape}")
+        s0 = np.zeros(2 * nq)
+        s0[:nq] = -np.linalg.solve(self.K[:nq, :nq], self.K[:nq, nq:] @ w[0])
+        s = P @ s0 + np.einsum("kij,kj->i", G, w)
+        return s[:nq], s[nq:]
+
+
+# The run-up on the rail profile before a run (VehicleSystem.running_upper): its time step
+# [s] (the wheels' path is linear in between: 20 points per period of a 1 m wave at
+# 350 km/h) and its length, in time constants of the slowest upper mode
+RUN_UP_STEP_S = 5e-4
+RUN_UP_DECAYS = 10.0
+RUN_UP_MAX_S = 5.0  # a suspension without damping forgets nothing: the run-up stops there
+
+
+def _run_up_operator(veh: "VehicleSystem") -> tuple[np.ndarray, np.ndarray]:
+    """(G, Phi_N) of VehicleSystem.running_upper: the upper state after N steps of h =
+    RUN_UP_STEP_S is Phi_N s_0 + sum_k G[k] w_k over the wheel displacements w_k at the
+    steps k = 0..N (oldest first), exact for wheels moving linearly within each step."""
+    key = (veh.mass.tobytes(), veh.K.tobytes(), veh.C.tobytes(), veh.n_upper)
+    hit = _RUN_UP_CACHE.get(key)
+    if hit is not None:
+        return hit
+    from scipy.linalg import expm
+
+    nq, nw = veh.n_upper, veh.n_wheels
+    h = RUN_UP_STEP_S
+    minv = 1.0 / veh.mass[:nq]
+    # state s = [q; qd]: sd = A s + Bw w + Bv wd, w the wheels' displacements
+    A = np.zeros((2 * nq, 2 * nq))
+    A[:nq, nq:] = np.eye(nq)
+    A[nq:, :nq] = -minv[:, None] * veh.K[:nq, :nq]
+    A[nq:, nq:] = -minv[:, None] * veh.C[:nq, :nq]
+    Bw = np.zeros((2 * nq, nw))
+    Bv = np.zeros((2 * nq, nw))
+    Bw[nq:] = -minv[:, None] * veh.K[:nq, nq:]
+    Bv[nq:] = -minv[:, None] * veh.C[:nq, nq:]
+    # within a step w = w_k + t r, r = (w_{k+1} - w_k) / h: augmented state [s; w; r]
+    m = 2 * nq
+    aug = np.zeros((m + 2 * nw, m + 2 * nw))
+    aug[:m, :m], aug[:m, m : m + nw], aug[:m, m + nw :] = A, Bw, Bv
+    aug[m : m + nw, m + nw :] = np.eye(nw)
+    E = expm(aug * h)
+    Phi, E_w, E_r = E[:m, :m], E[:m, m : m + nw], E[:m, m + nw :] / h
+    rate = veh.upper_decay_rate()
+    T = RUN_UP_MAX_S if rate * RUN_UP_MAX_S <= RUN_UP_DECAYS else RUN_UP_DECAYS / rate
+    n = int(np.ceil(T / h))
+    G = np.zeros((n + 1, m, nw))
+    P = np.eye(m)  # Phi^(n - 1 - k) for k = n - 1 down to 0
+    for k in range(n - 1, -1, -1):
+        G[k] += P @ (E_w - E_r)
+        G[k + 1] += P @ E_r
+        P = Phi @ P
+    _RUN_UP_CACHE[key] = (G, P)
+    return G, P
+
+
+_RUN_UP_CACHE: dict = {}
+
 
 def _spring_matrix(n: int, links: list[tuple[float, dict[int, float]]]) -> np.ndarray:
     """Sum of k b b^T over springs with connection vectors b (dict DOF -> coefficient)."""

@@ -285,7 +285,7 @@ class _Baseline:
         lo_prev = inst.sleeper_lo
         # vehicle: Xs = [x; xd; xdd], Xp = [x*; xd*] (predicted; the wheels' rows updated)
         Xs = np.zeros((3, nd))
-        Xs[0] = inst.x0
+        Xs[0], Xs[1], Xs[2] = inst.x0, inst.xd0, inst.xdd0
         Xp = np.zeros((2, nd))
         Xpf = Xp.reshape(-1)
         F = inst.F0.astype(float).tolist()

@@ -174,6 +174,8 @@ def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
     minv = np.zeros((Bp, nd))
     fg = np.zeros((Bp, nd))
     x = np.zeros((Bp, nd))
+    xd = np.zeros((Bp, nd))
+    xdd = np.zeros((Bp, nd))
     zp = np.zeros((Bp, max(nprof, 1)))
     F = np.zeros((Bp, nw))
     lim = np.zeros((Bp, 2))
@@ -192,7 +194,7 @@ def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
         veh = inst.vehicle
         Kv[k], Cv[k], fg[k] = veh.K, veh.C, veh.gravity
         minv[k] = 0.0 if veh.prescribed else 1.0 / veh.mass
-        x[k], F[k] = inst.x0, inst.F0
+        x[k], xd[k], xdd[k], F[k] = inst.x0, inst.xd0, inst.xdd0, inst.F0
         if inst.profile is not None:
             zp[k, : len(inst.profile_coef)] = inst.profile_coef
         f_lim, d_lim, xlim[k] = divergence_bounds(inst)
@@ -206,7 +208,7 @@ def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
                                           axis=1))
     eng.upload_instances(np.ascontiguousarray(rfn.structured_to_unstructured(par)),
                          np.ascontiguousarray(rfn.structured_to_unstructured(ipar)), S, slots, tl,
-                         vidx, vphi, vgap, Kv, Cv, np.ascontiguousarray(np.stack([minv, fg, x], axis=1)),
+                         vidx, vphi, vgap, Kv, Cv, np.ascontiguousarray(np.stack([minv, fg, x, xd, xdd], axis=1)),
                          F, lim, xlim)
     if nprof:
         eng.upload_profiles(zp)

@@ -380,7 +380,8 @@ class BatchEngine:
                          lim: ti.types.ndarray(), xlim: ti.types.ndarray()):
         """Per instance b < Bp: par (Bp, n_par), ipar (Bp, n_ipar), S (Bp, nw, nw); slots
         (Bp, 5, ns): ys, yb, as_, phi, gap; tl (Bp, ns); vidx, vphi, vgap (Bp, nv); Kv, Cv
-        (Bp, nd, nd); veh (Bp, 3, nd): minv, fg, x; F (Bp, nw); lim (Bp, 2); xlim (Bp, nd).
+        (Bp, nd, nd); veh (Bp, 5, nd): minv, fg, x, xd, xdd; F (Bp, nw); lim (Bp, 2); xlim
+        (Bp, nd).
         Every other state, statistic and record starts at rest / empty."""
         for b in range(self.Bp):
             for k in range(self.npar):
@@ -406,8 +407,8 @@ class BatchEngine:
                 self.minv[b, r] = veh[b, 0, r]
                 self.fg[b, r] = veh[b, 1, r]
                 self.x[b, r] = veh[b, 2, r]
-                self.xd[b, r] = 0.0
-                self.xdd[b, r] = 0.0
+                self.xd[b, r] = veh[b, 3, r]
+                self.xdd[b, r] = veh[b, 4, r]
                 self.xdp[b, r] = 0.0
                 self.xlim[b, r] = xlim[b, r]
             for k in ti.static(range(len(LIMITS))):
