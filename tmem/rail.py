@@ -337,7 +337,16 @@ def absorbing_rate(r, r_rear: float, r_front: float, length: float, rate: float,
     if length <= 0.0 or rate == 0.0:
         return np.zeros_like(r)
     depth = np.maximum(np.maximum(r_rear + length - r, r - (r_front - length)), 0.0)
-    return rate * np.minimum(depth / length, 1.0) ** power
+    return rate * layer_profile(np.minimum(depth / length, 1.0), power)
+
+
+def layer_profile(x, power: float):
+    """x^p for the layers' rate: the cube (the default power) by multiplications, which the
+    engine twins bit for bit at the cost of two products (pow costs some 40 times that),
+    any other power by pow."""
+    if power == 3.0:
+        return x * x * x
+    return np.asarray(x, dtype=float) ** power
 
 
 def make_mesh(h: float, wheel_offsets: np.ndarray, length_ahead: float, length_behind: float,

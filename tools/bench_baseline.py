@@ -85,7 +85,7 @@ def shape_y(xi, h, inv_h, phi, c):
 def _layer_rate(r, r_rear, r_front, L, rate, power):
     """``BatchEngine.layer_rate`` over arrays of r."""
     depth = np.maximum(np.maximum(r_rear + L - r, r - (r_front - L)), 0.0)
-    return np.where(depth > 0.0, rate * np.power(np.minimum(depth / L, 1.0), power), 0.0)
+    return np.where(depth > 0.0, rate * rl.layer_profile(np.minimum(depth / L, 1.0), power), 0.0)
 
 
 def _require(inst: Instance) -> None:

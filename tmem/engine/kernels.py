@@ -486,16 +486,18 @@ class BatchEngine:
     @ti.func
     def layer_rate(self, b, r):
         """Absorbing-layer damping rate alpha(r) [1/s] (tmem.rail.absorbing_rate) at r (a
-        lane vector), with instance b's layers. The power is taken lane by lane: a vector
-        pow may take another path when any lane is special, and then a lane's bits would
-        depend on its lane-mates."""
+        lane vector), with instance b's layers. The cube (tmem.rail.layer_profile) by
+        multiplications; another power lane by lane: a vector pow may take another path
+        when any lane is special, and then a lane's bits would depend on its lane-mates."""
         L = self.par[b, PIDX["lay_len"]]
         depth = ti.max(ti.max(self.par[b, PIDX["r_rear"]] + L - r,
                               r - (self.par[b, PIDX["r_front"]] - L)), 0.0)
         x = ti.min(depth / L, 1.0)
-        px = ti.Vector([0.0] * LANES)
-        for l in ti.static(range(LANES)):
-            px[l] = ti.pow(x[l], self.par[b, PIDX["lay_pow"]])
+        power = self.par[b, PIDX["lay_pow"]]
+        px = x * x * x
+        if power != 3.0:
+            for l in ti.static(range(LANES)):
+                px[l] = ti.pow(x[l], power)
         return ti.select(depth > 0.0, self.par[b, PIDX["lay_rate"]] * px, 0.0)
 
     @ti.func
@@ -780,9 +782,22 @@ class BatchEngine:
             on = act != 0
             self.asn[g, sl] = ti.select(on, asn, self.asn[g, sl])
             self.abn[g, sl] = ti.select(on, fb * mb_inv, self.abn[g, sl])
+        # the sleepers' and ballast masses' bounds: the largest |y| and the sum of y (NaN and
+        # inf propagate through it) of each lane over its window
+        ys_max = zero
+        ys_sum = zero
+        yb_max = zero
+        yb_sum = zero
         for i in range(LO, HI + 1):
             sl = self.slot(i)
             act = run & (i >= lo) & (i <= hi)
+            on = act != 0
+            ys = ti.select(on, self.ys[g, sl], zero)
+            yb = ti.select(on, self.yb[g, sl], zero)
+            ys_max = ti.max(ys_max, ti.abs(ys))
+            ys_sum += ys
+            yb_max = ti.max(yb_max, ti.abs(yb))
+            yb_sum += yb
             # in an absorbing layer the sleeper and the ballast mass are damped at the rail's
             # rate alpha too (mass-proportional, tmem.rail), trapezoidal in the new velocity:
             # v1 = v0 + dt/2 (a0 + a* - alpha v1), stable for any alpha dt
@@ -799,6 +814,14 @@ class BatchEngine:
             self.as_[g, sl] = ti.select(on, asn - alpha * vs1, self.as_[g, sl])
             self.vb[g, sl] = ti.select(on, vb1, self.vb[g, sl])
             self.ab[g, sl] = ti.select(on, abn - alpha * vb1, self.ab[g, sl])
+        for l in range(LANES):
+            b = b0 + l
+            if run[l] != 0:
+                dlim = self.lim[b, LIDX["track"]]
+                if not (self.finite(ys_sum[l]) and ys_max[l] < dlim):
+                    self.trip(b, DIV_SLEEPER, n, ys_max[l] if self.finite(ys_max[l]) else ys_sum[l])
+                if not (self.finite(yb_sum[l]) and yb_max[l] < dlim):
+                    self.trip(b, DIV_BALLAST, n, yb_max[l] if self.finite(yb_max[l]) else yb_sum[l])
 
     @ti.func
     def lane_contact(self, g, l, n):
@@ -872,14 +895,6 @@ class BatchEngine:
         s1 = self.s_at(b, n + 1)
         lo = self.wlo[b]
         hi = self.whi[b]
-        # the sleepers' and ballast masses' bounds (their step is group_correct's)
-        dlim = self.lim[b, LIDX["track"]]
-        for i in range(lo, hi + 1):
-            sl = self.slot(i)
-            if not self.bounded(self.ys[g, sl][l], dlim):
-                self.trip(b, DIV_SLEEPER, n, self.ys[g, sl][l])
-            if not self.bounded(self.yb[g, sl][l], dlim):
-                self.trip(b, DIV_BALLAST, n, self.yb[g, sl][l])
         for r in range(nq):
             f = self.fg[b, r]
             for k in range(nd):
