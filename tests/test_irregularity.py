@@ -400,11 +400,10 @@ def test_running_upper_is_the_steady_state_on_a_harmonic_profile():
     """VehicleSystem.running_upper on wheels following a 20 m wave at 300 km/h (4.2 Hz, near
     the car body's modes) equals the steady harmonic response of the upper DOFs,
     q = Re[(K - w^2 M + i w C)_qq^-1 (-(K + i w C)_qw) w_hat e^(i w t)], to 1e-4 of its
-    amplitude, and the rates to 1e-3 of theirs (measured 2e-6 and 1.6e-4): the start from
+    amplitude, and the rates to 1e-3 of theirs (measured 3e-5 and 6.5e-4): the start from
     static equilibrium has decayed (ten time constants of the slowest mode: e^-10 = 5e-5),
-    the input, linear over 0.5 ms steps, is exact to (w h)^2 / 12 ~ 1e-6 in displacement,
-    and the bogies' fast modes (515-790 /s) follow the wheels' rate, constant over each
-    step."""
+    the input, linear over 1 ms steps, is exact to (w h)^2 / 12 ~ 1e-5 in displacement, and
+    the bogies' fast modes (515-790 /s) follow the wheels' rate, constant over each step."""
     from tmem.vehicle import RUN_UP_STEP_S, vehicle_system
 
     sc = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "paper_4_2_case1.toml")[0]

@@ -68,10 +68,11 @@ def contact_solve(c: float, s: float, kind: str, G: float, k_H: float, F0: float
     if kind == "linear":
         return k_H * c / (1.0 + k_H * s)
     F = min(max(F0, 0.0), c / s)
+    iG = 1.0 / G
     for _ in range(50):
-        q = math.sqrt(max(c - s * F, 0.0) / G)
+        q = math.sqrt(max(c - s * F, 0.0) * iG)
         g = F - q * q * q
-        Fn = max(F - g / (1.0 + 1.5 * s * q / G), 0.0)
+        Fn = max(F - g / (1.0 + 1.5 * s * q * iG), 0.0)
         done = abs(Fn - F) <= CONTACT_NEWTON_TOL * (1.0 + F)
         F = Fn
         if done:

@@ -76,7 +76,7 @@ class VehicleSystem:
     def run_up_duration(self) -> float:
         """[s] how long :meth:`running_upper` lets the vehicle run before the start."""
         G, _ = _run_up_operator(self)
-        return (len(G) - 1) * RUN_UP_STEP_S
+        return (G.shape[1] // self.n_wheels - 1) * RUN_UP_STEP_S
 
     def running_upper(self, wheel_path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Upper DOFs q and their rates [m, rad, m/s, rad/s] of a vehicle that has run on
@@ -89,26 +89,29 @@ class VehicleSystem:
         nq = self.n_upper
         G, P = _run_up_operator(self)
         w = np.asarray(wheel_path, dtype=float)
-        if w.shape != (len(G), self.n_wheels):
-            raise ValueError(f"wheel_path must have shape {(len(G), self.n_wheels)}, got {w.shape}")
+        rows = G.shape[1] // self.n_wheels
+        if w.shape != (rows, self.n_wheels):
+            raise ValueError(f"wheel_path must have shape {(rows, self.n_wheels)}, got {w.shape}")
         s0 = np.zeros(2 * nq)
         s0[:nq] = -np.linalg.solve(self.K[:nq, :nq], self.K[:nq, nq:] @ w[0])
-        s = P @ s0 + np.einsum("kij,kj->i", G, w)
+        s = P @ s0 + G @ w.ravel()
         return s[:nq], s[nq:]
 
 
 # The run-up on the rail profile before a run (VehicleSystem.running_upper): its time step
-# [s] (the wheels' path is linear in between: 20 points per period of a 1 m wave at
-# 350 km/h) and its length, in time constants of the slowest upper mode
-RUN_UP_STEP_S = 5e-4
+# [s] (the wheels' path is linear in between: 10 points per period of a 1 m wave at
+# 350 km/h, far above the car body's and bogies' modes) and its length, in time constants of the slowest upper mode
+RUN_UP_STEP_S = 1e-3
 RUN_UP_DECAYS = 10.0
 RUN_UP_MAX_S = 5.0  # a suspension without damping forgets nothing: the run-up stops there
 
 
 def _run_up_operator(veh: "VehicleSystem") -> tuple[np.ndarray, np.ndarray]:
     """(G, Phi_N) of VehicleSystem.running_upper: the upper state after N steps of h =
-    RUN_UP_STEP_S is Phi_N s_0 + sum_k G[k] w_k over the wheel displacements w_k at the
-    steps k = 0..N (oldest first), exact for wheels moving linearly within each step."""
+    RUN_UP_STEP_S is Phi_N s_0 + sum_k G_k w_k over the wheel displacements w_k at the
+    steps k = 0..N (oldest first), exact for wheels moving linearly within each step; G
+    holds the G_k side by side, shape (2 n_upper, (N + 1) n_wheels), so that the sum is one
+    product with the raveled path."""
     key = (veh.mass.tobytes(), veh.K.tobytes(), veh.C.tobytes(), veh.n_upper)
     hit = _RUN_UP_CACHE.get(key)
     if hit is not None:
@@ -143,6 +146,7 @@ def _run_up_operator(veh: "VehicleSystem") -> tuple[np.ndarray, np.ndarray]:
         G[k] += P @ (E_w - E_r)
         G[k + 1] += P @ E_r
         P = Phi @ P
+    G = np.ascontiguousarray(G.transpose(1, 0, 2).reshape(m, -1))
     _RUN_UP_CACHE[key] = (G, P)
     return G, P
 

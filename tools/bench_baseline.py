@@ -368,12 +368,13 @@ class _Baseline:
                         else:  # tmem.laws.contact_solve
                             Fn = F0 if F0 > 0.0 else 0.0
                             cs = cj / s
+                            iG = 1.0 / G
                             if cs < Fn:
                                 Fn = cs
                             for _ in range(NEWTON_MAX):
                                 r = cj - s * Fn
-                                q = math.sqrt((r if r > 0.0 else 0.0) / G)
-                                Fx = Fn - (Fn - q * q * q) / (1.0 + 1.5 * s * q / G)
+                                q = math.sqrt((r if r > 0.0 else 0.0) * iG)
+                                Fx = Fn - (Fn - q * q * q) / (1.0 + 1.5 * s * q * iG)
                                 if Fx < 0.0:
                                     Fx = 0.0
                                 newton += 1
@@ -742,13 +743,15 @@ def op_count(n_dof: int, n_sleepers: float, n_wheels: int, n_dof_vehicle: int,
       and pad_force counted by :func:`law_flops` (this version: 62, 73, 13 flops)
     * vehicle_predict  xdp, x: 6 d; wheel suspension forces (4 per K, C pair): 4 w d
     * contact_setup  s(n+1) 3; per wheel u* 4, delta* 3 (sine: + 4 and a sin)
-    * contact_gs  per sweep and wheel: off-diagonal S F 2 (w - 1), c / s 1, change 1; per
-      Newton iteration 16 (q: 4, g: 3, update: 6, test: 3):  S w (2 w) + S w I 16
+    * contact_gs  per sweep and wheel: off-diagonal S F 2 (w - 1), c / s 1, 1 / G 1,
+      change 1; per Newton iteration 16 (q: 4, g: 3, update: 6, test: 3):
+      S w (2 w + 1) + S w I 16
     * wheel_correct  un 3, an 2, xd 4:                          9 w
     * sleeper_correct  s(n+1) 3, segment 6; per sleeper: vs*, vb* 4, d, dd 2, support 4
       (tensionless + 5), asn 3, neighbours' vb* 4 (not at the ends: - 4), fb 15, abn 1;
-      velocity Verlet: q 4, vs, as 7, vb, ab 7; with layers + 6 (r, depth) per sleeper and
-      + 2 and a pow per layer sleeper (0.5 dt, 3 per sleeper, is loop-invariant)
+      velocity Verlet: q 4, vs, as 7, vb, ab 7; with layers + 6 (r, depth) and + 2 (the
+      cube) per sleeper (0.5 dt, 3 per sleeper, is loop-invariant); the bounds: sums of y 2
+      (and abs, max: other 4)
     * vehicle_upper  per upper DOF: K, C rows 4 d, an 1, xd 4:  q (4 d + 5)
     * stats  per wheel: rail deflection 1, wheel position 1:    2 w
 
@@ -803,13 +806,12 @@ def op_count(n_dof: int, n_sleepers: float, n_wheels: int, n_dof_vehicle: int,
          invariant=(shp[1] + cmp_[1] + pad[1]) * m, other=3 * m)
     term("vehicle_predict", 6 * d + 4 * w * d, 40 * d + 16 * w * d + 16 * w)
     term("contact_setup", 3 + 7 * w + (4 * w if sine else 0), 66 * w, trans=w if sine else 0)
-    term("contact_gs", S * w * 2 * w + S * w * I * 16,
+    term("contact_gs", S * w * (2 * w + 1) + S * w * I * 16,
          8 * w * w + 24 * S * w + 8 * w, other=S * w * (2 + 3 * I))
     term("wheel_correct", 9 * w, 80 * w)
     per_sc = 4 + 2 + 4 + 3 + 4 + 15 + 1 + 4 + 7 + 7 + (6 if layer else 0)
-    term("sleeper_correct", 3 + 6 + per_sc * m - 4 + 5 * tensionless + 2 * layer_sleepers,
-         188 * m, invariant=3 * m, other=(4 if layer else 0) * m + 2 * tensionless,
-         trans=layer_sleepers)
+    term("sleeper_correct", 3 + 6 + (per_sc + 2 + (2 if layer else 0)) * m - 4 + 5 * tensionless,
+         188 * m, invariant=3 * m, other=(8 if layer else 4) * m + 2 * tensionless)
     term("vehicle_upper", q * (4 * d + 5), 16 * q * d + 48 * q + 16 * d)
     term("stats", 2 * w, 8 * d + 16 + 8 * w + 32 * w + 32, other=4 * w)
     term("params", 0, 8 * len(PARAMS) + 4 * len(IPARAMS))

@@ -117,10 +117,11 @@ def contact_solve(c, s, G, kH, kind, F0):
             F = kH * c / (1.0 + kH * s)
         else:
             F = ti.min(ti.max(F0, 0.0), c / s)
+            iG = 1.0 / G
             for _ in range(50):
-                q = ti.sqrt(ti.max(c - s * F, 0.0) / G)
+                q = ti.sqrt(ti.max(c - s * F, 0.0) * iG)
                 g = F - q * q * q
-                Fn = ti.max(F - g / (1.0 + 1.5 * s * q / G), 0.0)
+                Fn = ti.max(F - g / (1.0 + 1.5 * s * q * iG), 0.0)
                 done = ti.abs(Fn - F) <= CONTACT_NEWTON_TOL * (1.0 + F)
                 F = Fn
                 if done:
