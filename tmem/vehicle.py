@@ -67,11 +67,7 @@ class VehicleSystem:
 
     def upper_decay_rate(self) -> float:
         """[1/s] the decay rate of the slowest mode of the upper DOFs on fixed wheels."""
-        nq = self.n_upper
-        minv = 1.0 / self.mass[:nq]
-        A = np.block([[np.zeros((nq, nq)), np.eye(nq)],
-                      [-minv[:, None] * self.K[:nq, :nq], -minv[:, None] * self.C[:nq, :nq]]])
-        return float(-np.max(np.linalg.eigvals(A).real))
+        return float(-np.max(np.linalg.eigvals(_upper_state_matrix(self)).real))
 
     def run_up_duration(self) -> float:
         """[s] how long :meth:`running_upper` lets the vehicle run before the start."""
@@ -106,6 +102,17 @@ RUN_UP_DECAYS = 10.0
 RUN_UP_MAX_S = 5.0  # a suspension without damping forgets nothing: the run-up stops there
 
 
+def _upper_state_matrix(veh: "VehicleSystem") -> np.ndarray:
+    """A of the upper DOFs on fixed wheels, state s = [q; qd]: sd = A s."""
+    nq = veh.n_upper
+    minv = 1.0 / veh.mass[:nq]
+    A = np.zeros((2 * nq, 2 * nq))
+    A[:nq, nq:] = np.eye(nq)
+    A[nq:, :nq] = -minv[:, None] * veh.K[:nq, :nq]
+    A[nq:, nq:] = -minv[:, None] * veh.C[:nq, :nq]
+    return A
+
+
 def _run_up_operator(veh: "VehicleSystem") -> tuple[np.ndarray, np.ndarray]:
     """(G, Phi_N) of VehicleSystem.running_upper: the upper state after N steps of h =
     RUN_UP_STEP_S is Phi_N s_0 + sum_k G_k w_k over the wheel displacements w_k at the
@@ -122,10 +129,7 @@ def _run_up_operator(veh: "VehicleSystem") -> tuple[np.ndarray, np.ndarray]:
     h = RUN_UP_STEP_S
     minv = 1.0 / veh.mass[:nq]
     # state s = [q; qd]: sd = A s + Bw w + Bv wd, w the wheels' displacements
-    A = np.zeros((2 * nq, 2 * nq))
-    A[:nq, nq:] = np.eye(nq)
-    A[nq:, :nq] = -minv[:, None] * veh.K[:nq, :nq]
-    A[nq:, nq:] = -minv[:, None] * veh.C[:nq, :nq]
+    A = _upper_state_matrix(veh)
     Bw = np.zeros((2 * nq, nw))
     Bv = np.zeros((2 * nq, nw))
     Bw[nq:] = -minv[:, None] * veh.K[:nq, nq:]

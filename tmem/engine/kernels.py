@@ -977,9 +977,9 @@ class BatchEngine:
         a5 = self.par[b0, PIDX["a5"]]
         a6 = self.par[b0, PIDX["a6"]]
         a7 = self.par[b0, PIDX["a7"]]
-        Vv = ti.Vector([self.par[b0 + l, PIDX["V"]] for l in ti.static(range(LANES))])
-        swv = ti.Vector([self.par[b0 + l, PIDX["sw"]] for l in ti.static(range(LANES))])
-        cfv = ti.Vector([self.par[b0 + l, PIDX["cf"]] for l in ti.static(range(LANES))])
+        Vv = self.lane_vector(g, "V")
+        swv = self.lane_vector(g, "sw")
+        cfv = self.lane_vector(g, "cf")
         nr = self.n
         self.group_segment(g, n)
         for p in range(nr):
