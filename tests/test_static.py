@@ -304,3 +304,28 @@ def test_quasi_static_passage_matches_static(quasi_static_runs, track):
         assert d[k] == pytest.approx(static, rel=5e-3), f"x = {x_at} m"
     assert d.min() == pytest.approx(over, rel=5e-3)
     assert d.max() == pytest.approx(mid, rel=5e-3)
+
+
+def test_support_table_is_the_per_sleeper_law():
+    """Instance.supports (the packing's and the static start's vectorised table) gives each
+    sleeper what its void says, and the track's law elsewhere; instances of one scenario
+    share one read-only vehicle system and one mesh."""
+    from pathlib import Path
+
+    from tmem.scenario import load_scenario
+
+    path = Path(__file__).resolve().parents[1] / "scenarios" / "paper_4_2_case1.toml"
+    sc, _ = load_scenario(path, ["voids=[{sleeper=3, gap_m=5e-4, loss=0.25}, {sleeper=-1}]",
+                                 "track.tensionless_ballast=false"])
+    inst = build_instance(sc)
+    idx = np.arange(-4, 8)
+    phi, gap, tl = inst.supports(idx)
+    want = {3: (0.75, 5e-4, True), -1: (0.0, 0.0, True)}
+    for k, i in enumerate(idx):
+        p, g, t = want.get(int(i), (1.0, 0.0, False))
+        assert (phi[k], gap[k], bool(tl[k])) == (p, g, t)
+        assert inst.support_params(int(i)) == (p, g, t)
+    other = build_instance(sc)
+    assert other.vehicle is inst.vehicle and other.mesh is inst.mesh
+    with pytest.raises(ValueError):
+        inst.vehicle.K[0, 0] = 1.0

@@ -76,12 +76,23 @@ class Instance:
             return laws.profile_value(x, x0, 1.0 / dx, self.profile_coef)
         return np.zeros_like(np.asarray(x, dtype=float))
 
+    def supports(self, idx) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(phi, gap, tensionless) of the supports under the sleepers ``idx`` (arrays of
+        idx's shape): a void's support keeps 1 - loss of its stiffness and damping behind
+        its gap, and is tensionless; the others are whole, and tensionless as the track."""
+        idx = np.asarray(idx)
+        phi = np.ones(idx.shape)
+        gap = np.zeros(idx.shape)
+        tl = np.full(idx.shape, bool(self.track.tensionless_ballast))
+        for v in reversed(self.scenario.voids):  # the first void of a sleeper wins
+            at = idx == v.sleeper
+            phi[at], gap[at], tl[at] = 1.0 - v.loss, v.gap, True
+        return phi, gap, tl
+
     def support_params(self, i: int) -> tuple[float, float, bool]:
-        """(phi, gap, tensionless) of the support under sleeper i."""
-        for v in self.scenario.voids:
-            if v.sleeper == i:
-                return 1.0 - v.loss, v.gap, True
-        return 1.0, 0.0, self.track.tensionless_ballast
+        """(phi, gap, tensionless) of the support under sleeper i (:meth:`supports`)."""
+        phi, gap, tl = self.supports(i)
+        return float(phi), float(gap), bool(tl)
 
     def contact_compression(self, force: np.ndarray) -> np.ndarray:
         """Contact compression [m] that carries ``force`` [N] (zero for a prescribed load)."""
@@ -199,9 +210,14 @@ def _running_start(inst: Instance, wheels_static: np.ndarray) -> None:
 
             x0, dx, zg = profile_grid(inst.scenario.irregularity, float(x.min()) - 1.0,
                                       float(x.max()) + 1.0)
-            coef = laws.spline_coefficients(zg)
-            z_at = lambda xx: laws.profile_value(xx, x0, 1.0 / dx, coef)  # noqa: E731
-        w = z_at(x.ravel()).reshape(x.shape)
+            # the grid values linearly interpolated (1/32 of the shortest wavelength apart:
+            # it moves the upper DOFs' rates by ~1e-3 of themselves, against the spline)
+            t_grid = (x.ravel() - x0) / dx
+            i = np.minimum(t_grid.astype(np.int64), len(zg) - 2)
+            w = zg[i] + (t_grid - i) * (zg[i + 1] - zg[i])
+        else:
+            w = z_at(x.ravel())
+        w = w.reshape(x.shape)
         q, qd = veh.running_upper(w)
         q = veh.static_upper(wheels_static) + q
     else:
@@ -322,8 +338,7 @@ def _solve_static(inst: Instance, lo: int, hi: int) -> _StaticState:
         sol = spla.spsolve(sp.csc_matrix(A), rhs)
         ys = sol[n : n + ns]
         yb = sol[n + ns :] if nb else np.zeros(ns)
-        phi, gap, tl = (np.array(t) for t in zip(*(inst.support_params(i) for i in range(lo, hi + 1)))) \
-            if ns else (np.zeros(0),) * 3
+        phi, gap, tl = inst.supports(np.arange(lo, hi + 1))
         # engaged supports in statics (no rate): the law with dd = 0
         _, new_active = laws.support_force(ys - yb, 0.0, tr.k2, 0.0, phi, gap, tl.astype(bool))
         if np.array_equal(new_active, active):

@@ -140,6 +140,21 @@ PERIOD_M = 512.0  # [m] shortest period of a realisation (also >= 8 wavelength_m
 
 
 @functools.lru_cache(maxsize=16)
+def _lines(c: Component, n: int, dx: float) -> tuple[np.ndarray, np.ndarray]:
+    """The spectral lines k (Omega_k = k d_Omega, d_Omega = 2 pi / (n dx)) of a realisation of
+    c on n points dx apart, and the variance each carries (c's PSD integrated over its
+    cell): the same for every seed."""
+    d_om = 2.0 * math.pi / (n * dx)
+    k = np.arange(1, n // 2)  # no mean, and the Nyquist line has no sine part
+    lo, hi = c.band
+    ks = k[(k * d_om >= lo - 0.5 * d_om) & (k * d_om <= hi + 0.5 * d_om)]
+    var = _cell_integral(c, (ks - 0.5) * d_om, (ks + 0.5) * d_om)
+    ks.flags.writeable = False
+    var.flags.writeable = False
+    return ks, var
+
+
+@functools.lru_cache(maxsize=16)
 def periodic_realisation(c: Component, seed: int, index: int, min_length: float
                          ) -> tuple[float, np.ndarray]:
     """Component ``index`` of the realisation of ``seed``: (dx [m], z [m] on x = n dx,
@@ -148,11 +163,7 @@ def periodic_realisation(c: Component, seed: int, index: int, min_length: float
     dx = c.wavelength_min / POINTS_PER_WAVELENGTH
     n = 1 << max(4, int(math.ceil(math.log2(max(PERIOD_M, 8.0 * c.wavelength_max,
                                                   min_length) / dx))))
-    d_om = 2.0 * math.pi / (n * dx)
-    k = np.arange(1, n // 2)  # no mean, and the Nyquist line has no sine part
-    lo, hi = c.band
-    ks = k[(k * d_om >= lo - 0.5 * d_om) & (k * d_om <= hi + 0.5 * d_om)]
-    var = _cell_integral(c, (ks - 0.5) * d_om, (ks + 0.5) * d_om)
+    ks, var = _lines(c, n, dx)
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index,)))
     ab = rng.standard_normal((2, len(ks))) * np.sqrt(var)
     spec = np.zeros(n // 2 + 1, dtype=complex)

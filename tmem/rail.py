@@ -375,8 +375,21 @@ def make_mesh(h: float, wheel_offsets: np.ndarray, length_ahead: float, length_b
 
 def mesh_for(numerics: Numerics, wheel_offsets: np.ndarray) -> RailMesh:
     """The moving mesh that ``numerics`` asks for (element length, segment, absorbing layers)."""
-    return make_mesh(numerics.element_length, wheel_offsets, numerics.length_ahead,
-                     numerics.length_behind, numerics.absorbing_length, numerics.absorbing_rate)
+    key = (numerics.element_length, tuple(np.asarray(wheel_offsets, dtype=float).tolist()),
+           numerics.length_ahead, numerics.length_behind, numerics.absorbing_length,
+           numerics.absorbing_rate)
+    hit = _MESHES.get(key)
+    if hit is None:
+        hit = make_mesh(numerics.element_length, wheel_offsets, numerics.length_ahead,
+                        numerics.length_behind, numerics.absorbing_length,
+                        numerics.absorbing_rate)
+        if len(_MESHES) >= 256:
+            _MESHES.clear()
+        _MESHES[key] = hit
+    return hit
+
+
+_MESHES: dict = {}  # RailMesh is frozen: runs of one numerics share it
 
 
 @dataclass(frozen=True)

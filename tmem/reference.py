@@ -211,7 +211,7 @@ class _Reference:
                 js[:, None], d.shape), d, js]
             vals += [ny[:, :, None] * dP_du[:, None, :], ny * dP_ds[:, None], -dP_du, -dP_ds]
             # support under each sleeper
-            phi, gap, tl = (np.array(t) for t in zip(*(inst.support_params(i) for i in idx)))
+            phi, gap, tl = inst.supports(idx)
             f, engaged = laws.support_force(x[js] - x[jb], v[js] - v[jb], tr.k2, tr.c2, phi,
                                             gap, tl)
             kt = np.where(engaged, phi * (tr.k2 + a1 * tr.c2), 0.0)

@@ -71,7 +71,7 @@ class VehicleSystem:
 
     def run_up_duration(self) -> float:
         """[s] how long :meth:`running_upper` lets the vehicle run before the start."""
-        G, _ = _run_up_operator(self)
+        G, _, _ = _run_up_operator(self)
         return (G.shape[1] // self.n_wheels - 1) * RUN_UP_STEP_S
 
     def running_upper(self, wheel_path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -83,13 +83,13 @@ class VehicleSystem:
         that a run starting there needs no long run-in. Deviations from ``static_upper``,
         exact for wheels moving linearly between the rows."""
         nq = self.n_upper
-        G, P = _run_up_operator(self)
+        G, P, R = _run_up_operator(self)
         w = np.asarray(wheel_path, dtype=float)
         rows = G.shape[1] // self.n_wheels
         if w.shape != (rows, self.n_wheels):
             raise ValueError(f"wheel_path must have shape {(rows, self.n_wheels)}, got {w.shape}")
         s0 = np.zeros(2 * nq)
-        s0[:nq] = -np.linalg.solve(self.K[:nq, :nq], self.K[:nq, nq:] @ w[0])
+        s0[:nq] = R @ w[0]
         s = P @ s0 + G @ w.ravel()
         return s[:nq], s[nq:]
 
@@ -113,12 +113,13 @@ def _upper_state_matrix(veh: "VehicleSystem") -> np.ndarray:
     return A
 
 
-def _run_up_operator(veh: "VehicleSystem") -> tuple[np.ndarray, np.ndarray]:
-    """(G, Phi_N) of VehicleSystem.running_upper: the upper state after N steps of h =
+def _run_up_operator(veh: "VehicleSystem") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(G, Phi_N, R) of VehicleSystem.running_upper: the upper state after N steps of h =
     RUN_UP_STEP_S is Phi_N s_0 + sum_k G_k w_k over the wheel displacements w_k at the
     steps k = 0..N (oldest first), exact for wheels moving linearly within each step; G
     holds the G_k side by side, shape (2 n_upper, (N + 1) n_wheels), so that the sum is one
-    product with the raveled path."""
+    product with the raveled path; R = -K_qq^-1 K_qw, the static upper DOFs per unit wheel
+    displacement."""
     key = (veh.mass.tobytes(), veh.K.tobytes(), veh.C.tobytes(), veh.n_upper)
     hit = _RUN_UP_CACHE.get(key)
     if hit is not None:
@@ -151,8 +152,9 @@ def _run_up_operator(veh: "VehicleSystem") -> tuple[np.ndarray, np.ndarray]:
         G[k + 1] += P @ E_r
         P = Phi @ P
     G = np.ascontiguousarray(G.transpose(1, 0, 2).reshape(m, -1))
-    _RUN_UP_CACHE[key] = (G, P)
-    return G, P
+    R = -np.linalg.solve(veh.K[:nq, :nq], veh.K[:nq, nq:])
+    _RUN_UP_CACHE[key] = (G, P, R)
+    return G, P, R
 
 
 _RUN_UP_CACHE: dict = {}
@@ -170,6 +172,23 @@ def _spring_matrix(n: int, links: list[tuple[float, dict[int, float]]]) -> np.nd
 
 
 def vehicle_system(v: Vehicle) -> VehicleSystem:
+    """The DOFs, matrices and wheel layout of the vehicle model ``v``: one object per model
+    (cached; its arrays are read-only, the instances of a run share it)."""
+    hit = _SYSTEMS.get(v)
+    if hit is None:
+        hit = _vehicle_system(v)
+        for arr in (hit.mass, hit.K, hit.C, hit.gravity, hit.wheel_offsets, hit.static_loads):
+            arr.flags.writeable = False
+        if len(_SYSTEMS) >= 64:
+            _SYSTEMS.clear()
+        _SYSTEMS[v] = hit
+    return hit
+
+
+_SYSTEMS: dict = {}
+
+
+def _vehicle_system(v: Vehicle) -> VehicleSystem:
     g = GRAVITY
     if v.kind == "ten_dof":
         f = 0.5 if v.mass_reading == "half" else 1.0

@@ -22,6 +22,8 @@ Prints, measured in this one run:
 - the cost per instance-step with a random rail profile (German low-disturbance spectrum,
   1-50 m, the default Monte Carlo's) against the smooth rail at B = ``--irregularity-batch``,
   and the memory per instance of both;
+- the setup of a default Monte Carlo passage (building the sample, factorisation, packing,
+  upload) against its kernel time, on ``--setup-samples`` of its own samples;
 - with ``--montecarlo N``: wall time and samples/s of ``tmem montecarlo`` on the default
   scenario, compile included (empty cache) and excluded (warm cache).
 
@@ -130,6 +132,36 @@ def montecarlo_passage_steps(speed_kmh: float = 300.0) -> int:
     return build_instance(dataclasses.replace(base, speed=speed_kmh / 3.6)).n_total
 
 
+def time_montecarlo_setup(samples: int) -> dict:
+    """Setup against kernel time per passage of the default Monte Carlo, on its own samples
+    (ids 8 .. 8 + samples - 1, full passages, one batch; samples 0..7 first fill the
+    per-process caches that 1000 samples amortise): drawing and building each sample (static
+    start, running start, rail profile), then the batch's factorisation, packing and upload
+    (tmem.engine.batch.timing["setup_s"]), the kernel, and decoding; the batch runs twice
+    and the second run is timed (the first compiles its shape or loads it from the cache)."""
+    from tmem import simulate
+    from tmem.ensemble import draw_sample, load_montecarlo, sample_scenario
+    from tmem.instance import build_instance
+
+    base, spec, _ = load_montecarlo(MONTECARLO)
+    simulate.run_instances([build_instance(sample_scenario(base, draw_sample(spec, i)))
+                            for i in range(8)], record=False)
+    t = time.perf_counter()
+    insts = [build_instance(sample_scenario(base, draw_sample(spec, i)))
+             for i in range(8, 8 + samples)]
+    build = time.perf_counter() - t
+    simulate.run_instances(insts, record=False)
+    t = time.perf_counter()
+    simulate.run_instances(insts, record=False)
+    wall = time.perf_counter() - t
+    tm = dict(simulate.timing)
+    per = dict(build_ms=1e3 * build / samples, pack_ms=1e3 * tm["setup_s"] / samples,
+               kernel_ms=1e3 * tm["kernel_s"] / samples,
+               decode_ms=1e3 * (wall - tm["setup_s"] - tm["kernel_s"]) / samples)
+    return dict(samples=samples, **per,
+                setup_share=(per["build_ms"] + per["pack_ms"]) / per["kernel_ms"])
+
+
 def time_montecarlo(samples: int) -> dict:
     """Wall time of ``tmem montecarlo`` on the bundled default scenario in fresh processes:
     first with an empty kernel cache (compile included), then with the cache it left (compile
@@ -160,6 +192,9 @@ def main() -> None:
     ap.add_argument("--no-compile", action="store_true", help="skip the compile-time probe")
     ap.add_argument("--montecarlo", type=int, default=0, metavar="N",
                     help="also time `tmem montecarlo` on the default scenario with N samples")
+    ap.add_argument("--setup-samples", type=int, default=256, metavar="N",
+                    help="samples of the default Monte Carlo whose setup is timed against "
+                         "their kernel time (0: skip)")
     ap.add_argument("--irregularity-batch", type=int, default=256, metavar="B",
                     help="batch size of the smooth-vs-random-profile comparison (0: skip)")
     ap.add_argument("--json", action="store_true")
@@ -203,6 +238,8 @@ def main() -> None:
             cost_ratio=smooth["steps_per_s"] / rough["steps_per_s"],
             bytes_per_instance_smooth=smooth["bytes_per_instance"],
             bytes_per_instance_psd=rough["bytes_per_instance"])
+    if args.setup_samples:
+        comp["montecarlo_setup"] = time_montecarlo_setup(args.setup_samples)
     if args.montecarlo:
         comp["montecarlo"] = time_montecarlo(args.montecarlo)
     sys.stdout.flush()
@@ -243,6 +280,12 @@ def main() -> None:
               f"{ir['steps_per_s_psd']:.0f} inst-steps/s vs {ir['steps_per_s_smooth']:.0f} smooth, "
               f"cost x{ir['cost_ratio']:.3f}; {ir['bytes_per_instance_psd'] / 1e3:.1f} vs "
               f"{ir['bytes_per_instance_smooth'] / 1e3:.1f} kB/instance")
+    if "montecarlo_setup" in comp:
+        su = comp["montecarlo_setup"]
+        print(f"setup of a default Monte Carlo passage ({su['samples']} samples, one batch): "
+              f"building {su['build_ms']:.2f} ms + factorisation, packing, upload "
+              f"{su['pack_ms']:.2f} ms = {100 * su['setup_share']:.1f} % of its kernel time "
+              f"{su['kernel_ms']:.1f} ms (decoding {su['decode_ms']:.2f} ms)")
     if "montecarlo" in comp:
         mc = comp["montecarlo"]
         for label in ("compile_included", "compile_excluded"):

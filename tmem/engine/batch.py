@@ -58,7 +58,6 @@ def pack(inst: Instance) -> tuple[np.void, np.void]:
     sw = 1.0 if tr.self_weight else 0.0
     ballasted = tr.kind == "ballasted"
     irr = sc.irregularity
-    par = np.zeros((), PARAM_DTYPE)
     values = dict(
         dt=num.dt, V=inst.speed, h=inst.mesh.h, phi=inst.bands.phi, r_rear=inst.mesh.r_rear,
         r_front=inst.mesh.r_front, Ls=tr.sleeper_spacing, k1=tr.k1, c1=tr.c1, k2=tr.k2, c2=tr.c2,
@@ -84,9 +83,7 @@ def pack(inst: Instance) -> tuple[np.void, np.void]:
     )
     contact = (CONTACT_PRESCRIBED if inst.vehicle.prescribed else
                CONTACT_HERTZ if sc.contact.kind == "hertz" else CONTACT_LINEAR)
-    for k, v in values.items():
-        par[k] = v
-    ipar = np.zeros((), IPARAM_DTYPE)
+    par = np.array(tuple(values[k] for k in PARAM_DTYPE.names), PARAM_DTYPE)
     ivalues = dict(
         contact=contact, nvoid=len(sc.voids), n_elem=inst.mesh.n_elem,
         sleepers=int(tr.has_sleepers), tensionless=int(tr.tensionless_ballast),
@@ -94,9 +91,7 @@ def pack(inst: Instance) -> tuple[np.void, np.void]:
         n_total=inst.n_total, diverged=0, frame_every=0,
         irr_n=len(inst.profile[2]) if inst.profile is not None else 0,
     )
-    for k, v in ivalues.items():
-        ipar[k] = v
-    return par, ipar
+    return par, np.array(tuple(ivalues[k] for k in IPARAM_DTYPE.names), IPARAM_DTYPE)
 
 
 def _capacity(n: int, minimum: int) -> int:
@@ -185,10 +180,9 @@ def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
         ipar[k]["frame_every"] = frame_every if nfr else 0
         u[k, HB : HB + n], a[k, HB : HB + n] = inst.u0, inst.a0_rail
         slot_f["ys"][k], slot_f["yb"][k], slot_f["as_"][k] = inst.ys0, inst.yb0, inst.as0
-        for i in range(inst.sleeper_lo, inst.sleeper_hi + 1):
-            s = slot_of(i, ns)
-            ph, gp, t = inst.support_params(i)
-            slot_f["phi"][k, s], slot_f["gap"][k, s], tl[k, s] = ph, gp, int(t)
+        idx = np.arange(inst.sleeper_lo, inst.sleeper_hi + 1)
+        s = slot_of(idx, ns)
+        slot_f["phi"][k, s], slot_f["gap"][k, s], tl[k, s] = inst.supports(idx)
         for j, vd in enumerate(inst.scenario.voids):
             vidx[k, j], vphi[k, j], vgap[k, j] = vd.sleeper, 1.0 - vd.loss, vd.gap
         veh = inst.vehicle
