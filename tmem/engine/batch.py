@@ -9,6 +9,7 @@ decodes the history into :class:`~tmem.results.RunResult` by the channel table.
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -103,6 +104,23 @@ def _capacity(n: int, minimum: int) -> int:
 def _lanes(arr: np.ndarray, G: int) -> np.ndarray:
     """Per-instance array (Bp, ...) -> lane layout (G, ..., LANES) of the engine."""
     return np.ascontiguousarray(np.moveaxis(arr.reshape((G, LANES) + arr.shape[1:]), 1, -1))
+
+
+def task_stride(groups: int, threads: int) -> int:
+    """The stride of the kernel's group order (BatchEngine.advance): the first integer from
+    about groups / threads up that is coprime with groups (1 for one thread)."""
+    if threads <= 1 or groups <= threads:
+        return 1
+    s = max(1, groups // threads)
+    while math.gcd(s, groups) != 1:
+        s += 1
+    return s
+
+
+def eng_threads() -> int:
+    from .kernels import threads
+
+    return threads()
 
 
 def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
@@ -211,7 +229,7 @@ def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
     t_kernel = time.perf_counter()
     for n0 in range(0, n_max, chunk_steps):
         n1 = min(n0 + chunk_steps, n_max)
-        eng.advance(n0, n1, g_active)
+        eng.advance(n0, n1, g_active, task_stride(g_active, eng_threads()))
         if progress is not None:
             done[0] += sum(max(0, min(n1, i.n_total) - n0) for i in insts)
             progress(done[0], total)

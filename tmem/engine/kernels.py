@@ -90,6 +90,12 @@ def init(threads: int | None = None, debug: bool | None = None) -> None:
     _initialised.update(threads=threads, debug=debug)
 
 
+def threads() -> int:
+    """The CPU threads Taichi runs kernels on (after init)."""
+    init()
+    return _initialised["threads"]
+
+
 
 # ---------------------------------------------------------------------- laws (tmem.laws twins)
 @ti.func
@@ -1051,11 +1057,15 @@ class BatchEngine:
                 self.lane_correct(g, l, n)
 
     @ti.kernel
-    def advance(self, n0: ti.i32, n1: ti.i32, groups: ti.i32):
+    def advance(self, n0: ti.i32, n1: ti.i32, groups: ti.i32, stride: ti.i32):
         """Advance the first ``groups`` groups from step n0 to n1 (a group stops when all its
-        lanes are done or diverged)."""
+        lanes are done or diverged). Task k takes group k * stride mod groups (stride coprime
+        with groups, about groups / threads: batch.task_stride): the groups that the threads
+        run at the same time lie far apart, so that no cache line holds per-instance values
+        of two of them (the lines would bounce between the cores at every step)."""
         ti.loop_config(block_dim=1)
-        for g in range(groups):
+        for k in range(groups):
+            g = ti.cast(ti.cast(k, ti.i64) * stride % groups, ti.i32)
             last = 0
             for l in ti.static(range(LANES)):
                 last = ti.max(last, self.ipar[g * LANES + l, IIDX["n_total"]])
