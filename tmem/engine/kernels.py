@@ -243,10 +243,11 @@ class BatchEngine:
         f64, i32 = ti.f64, ti.i32
         npad = n + 2 * HB
         # shared by the batch (band matrices, unpadded rows)
-        self.Mb = ti.field(f64, shape=(n, NB))
-        self.Gb = ti.field(f64, shape=(n, NB))
-        self.Wb = ti.field(f64, shape=(n, NB))
-        self.Ab = ti.field(f64, shape=(n, NB))  # absorbing layers (tmem.rail.layer_bands)
+        # [j][p]: entry j of row p; a row's entries are the members of one cell (constant
+        # offsets from the row's address); Ab: the absorbing layers (tmem.rail.layer_bands)
+        self.Mb, self.Gb, self.Wb, self.Ab = ([ti.field(f64) for _ in range(NB)] for _ in range(4))
+        ti.root.dense(ti.i, n).place(*self.Mb, *self.Gb)
+        ti.root.dense(ti.i, n).place(*self.Wb, *self.Ab)
         self.lay_rows = ti.field(i32, shape=())  # rows 0..lay_rows-1 and the last lay_rows
         self.grav = ti.field(f64, shape=n)
         self.fixed = ti.field(i32, shape=n)
@@ -258,8 +259,13 @@ class BatchEngine:
         self.u, self.v, self.a, self.w1, self.w2, self.R, self.y = (vec() for _ in range(7))
         ti.root.dense(ti.ij, (G, npad)).place(self.u, self.v, self.a, self.w1, self.w2, self.R,
                                               self.y)
-        self.LU = ti.Vector.field(LANES, f64, shape=(G, n, NB))
-        self.Z = ti.Vector.field(LANES, f64, shape=(G, nw, n))
+        # the band LU of each lane, row by row: the NB entries of a row are the members of
+        # one cell (constant offsets from the row's address, one index computation a row)
+        self.LU = [ti.Vector.field(LANES, f64) for _ in range(NB)]
+        ti.root.dense(ti.ij, (G, n)).place(*self.LU)
+        # the wheels' unit responses [k][g, p]: a row's nw values are one cell
+        self.Z = [ti.Vector.field(LANES, f64) for _ in range(nw)]
+        ti.root.dense(ti.ij, (G, n)).place(*self.Z)
         self.Fv = ti.Vector.field(LANES, f64, shape=(G, nw))
         # per-instance scalars
         self.par = ti.field(f64, shape=(Bp, len(PARAMS)))
@@ -317,7 +323,8 @@ class BatchEngine:
     def nbytes(self) -> int:
         """Bytes held in this batch's fields."""
         total = 0
-        for f in vars(self).values():
+        fields = [f for v in vars(self).values() for f in (v if isinstance(v, list) else [v])]
+        for f in fields:
             if isinstance(f, ti.Field):
                 m = f.n * f.m if isinstance(f, ti.MatrixField) else 1
                 total += int(np.prod(f.shape)) * m * (8 if f.dtype == ti.f64 else 4)
@@ -340,10 +347,10 @@ class BatchEngine:
         and offsets (nw), absorbing-layer rows."""
         for p in range(self.n):
             for j in ti.static(range(NB)):
-                self.Mb[p, j] = M[p, j]
-                self.Gb[p, j] = Gy[p, j]
-                self.Wb[p, j] = W[p, j]
-                self.Ab[p, j] = A[p, j]
+                self.Mb[j][p] = M[p, j]
+                self.Gb[j][p] = Gy[p, j]
+                self.Wb[j][p] = W[p, j]
+                self.Ab[j][p] = A[p, j]
             self.grav[p] = grav[p]
             self.fixed[p] = fixed[p]
         for j in range(self.nw):
@@ -369,10 +376,11 @@ class BatchEngine:
         for g, p in ti.ndrange(self.G, self.n):
             for j in ti.static(range(NB)):
                 for l in ti.static(range(LANES)):
-                    self.LU[g, p, j][l] = LU[g, p, j, l]
-        for g, k, p in ti.ndrange(self.G, self.nw, self.n):
-            for l in ti.static(range(LANES)):
-                self.Z[g, k, p][l] = Z[g, k, p, l]
+                    self.LU[j][g, p][l] = LU[g, p, j, l]
+        for g, p in ti.ndrange(self.G, self.n):
+            for k in ti.static(range(self.nw)):
+                for l in ti.static(range(LANES)):
+                    self.Z[k][g, p][l] = Z[g, k, p, l]
         for g, k in ti.ndrange(self.G, self.nw):
             for l in ti.static(range(LANES)):
                 self.Fv[g, k][l] = Fv[g, k, l]
@@ -1002,16 +1010,16 @@ class BatchEngine:
         for p in range(nr):
             acc = self.R[g, p + HB]
             for j in ti.static(range(NB)):
-                acc += self.Mb[p, j] * self.w1[g, p + j] + (self.Gb[p, j] * gyro) * self.w2[g, p + j]
+                acc += self.Mb[j][p] * self.w1[g, p + j] + (self.Gb[j][p] * gyro) * self.w2[g, p + j]
                 if ti.static(self.winkler):
-                    acc += (self.Wb[p, j] * cfv) * self.w2[g, p + j]
+                    acc += (self.Wb[j][p] * cfv) * self.w2[g, p + j]
             if ti.static(self.layer):
                 if p < self.lay_rows[None] or p >= nr - self.lay_rows[None]:
                     for j in ti.static(range(NB)):
-                        acc += self.Ab[p, j] * self.w2[g, p + j]
+                        acc += self.Ab[j][p] * self.w2[g, p + j]
             if self.fixed[p] != 0:
                 acc = ti.Vector([0.0] * LANES)
-            yy = acc - self.LU[g, p, 2] * y1 - self.LU[g, p, 1] * y2 - self.LU[g, p, 0] * y3
+            yy = acc - self.LU[2][g, p] * y1 - self.LU[1][g, p] * y2 - self.LU[0][g, p] * y3
             self.y[g, p + HB] = yy
             y3 = y2
             y2 = y1
@@ -1021,8 +1029,8 @@ class BatchEngine:
         x3 = ti.Vector([0.0] * LANES)
         for pp in range(nr):
             p = nr - 1 - pp
-            xx = (self.y[g, p + HB] - self.LU[g, p, 4] * x1 - self.LU[g, p, 5] * x2
-                  - self.LU[g, p, 6] * x3) * self.LU[g, p, 3]
+            xx = (self.y[g, p + HB] - self.LU[4][g, p] * x1 - self.LU[5][g, p] * x2
+                  - self.LU[6][g, p] * x3) * self.LU[3][g, p]
             self.y[g, p + HB] = xx
             x3 = x2
             x2 = x1
@@ -1036,8 +1044,8 @@ class BatchEngine:
         usum = ti.Vector([0.0] * LANES)
         for p in range(nr):
             un = self.y[g, p + HB]
-            for k in range(self.nw):
-                un += self.Z[g, k, p] * self.Fv[g, k]
+            for k in ti.static(range(self.nw)):
+                un += self.Z[k][g, p] * self.Fv[g, k]
             q = p + HB
             an = a0 * (un - self.u[g, q]) - a2 * self.v[g, q] - a3 * self.a[g, q]
             vn = self.v[g, q] + a6 * self.a[g, q] + a7 * an
