@@ -8,6 +8,10 @@ rail solve and the sleeper phases run as SIMD over the lanes; contact and vehicl
 lane. A sleeper's slot is the same in every lane, so the sleeper phases walk the union of the
 lanes' windows sleeper by sleeper, and a lane takes the results only inside its own window
 (the batch puts instances of similar speed side by side, so the union is the window).
+The threads take groups a stride apart (``advance``): two groups that run at the same time
+never share a cache line of their per-instance values. A band row's entries (and a rail
+row's wheel responses) are the members of one cell, so that a row costs one index
+computation.
 
 Bitwise, a lane's numbers must not depend on its lane or its lane-mates (fast math lets the
 compiler contract and reorder differently where it vectorises only part of the lanes). So the
@@ -115,24 +119,24 @@ cubic_bspline = ti.func(_laws.cubic_bspline)  # the gridded rail profile between
 
 @ti.func
 def contact_solve(c, s, G, kH, kind, F0):
-    """Solve F = H(c - s F) for one wheel, H tensionless Hertz or linear:
-    tmem.laws.contact_solve."""
-    F = 0.0
-    if c > 0.0:
-        if kind == CONTACT_LINEAR:
-            F = kH * c / (1.0 + kH * s)
-        else:
-            F = ti.min(ti.max(F0, 0.0), c / s)
-            iG = 1.0 / G
-            for _ in range(50):
-                q = ti.sqrt(ti.max(c - s * F, 0.0) * iG)
-                g = F - q * q * q
-                Fn = ti.max(F - g / (1.0 + 1.5 * s * q * iG), 0.0)
-                done = ti.abs(Fn - F) <= CONTACT_NEWTON_TOL * (1.0 + F)
-                F = Fn
-                if done:
-                    break
-    return F
+    """Solve F = H(c - s F) for one wheel in every lane, H tensionless Hertz or linear:
+    tmem.laws.contact_solve on lane vectors (kind: an integer lane vector). A lane's Newton
+    iterations stop when its own step is small, so that each lane does the scalar law's
+    arithmetic, whatever its lane-mates do."""
+    lin = kind == CONTACT_LINEAR
+    iG = 1.0 / G
+    F = ti.min(ti.max(F0, 0.0), c / s)
+    todo = ti.cast((c > 0.0) & (lin == 0), ti.i32)  # (comparisons are 1-bit: sum as i32)
+    for _ in range(50):
+        if todo.sum() == 0:
+            break
+        q = ti.sqrt(ti.max(c - s * F, 0.0) * iG)
+        g = F - q * q * q
+        Fn = ti.max(F - g / (1.0 + 1.5 * s * q * iG), 0.0)
+        done = ti.abs(Fn - F) <= CONTACT_NEWTON_TOL * (1.0 + F)
+        F = ti.select(todo != 0, Fn, F)
+        todo = todo & ti.cast(done == 0, ti.i32)
+    return ti.select(c > 0.0, ti.select(lin != 0, kH * c / (1.0 + kH * s), F), 0.0)
 
 
 @ti.func
@@ -164,8 +168,10 @@ def _probe_laws(x: ti.types.ndarray(), out: ti.types.ndarray()):
                                   ti.cast(x[i, 6], ti.i32))
         out[i, 1] = pad_force(x[i, 7], x[i, 8], x[i, 9], x[i, 10], x[i, 11], x[i, 12],
                               x[i, 13], x[i, 14], x[i, 15], x[i, 16])
-        out[i, 2] = contact_solve(x[i, 17], x[i, 18], x[i, 19], x[i, 20],
-                                  ti.cast(x[i, 21], ti.i32), x[i, 22])
+        out[i, 2] = contact_solve(
+            ti.Vector([x[i, 17]] * LANES), ti.Vector([x[i, 18]] * LANES),
+            ti.Vector([x[i, 19]] * LANES), ti.Vector([x[i, 20]] * LANES),
+            ti.Vector([ti.cast(x[i, 21], ti.i32)] * LANES), ti.Vector([x[i, 22]] * LANES))[0]
         out[i, 3] = sine_irregularity(x[i, 25], x[i, 23], x[i, 24])
         out[i, 4] = ti.cast(slot_of(ti.cast(x[i, 25], ti.i32), ti.cast(x[i, 26], ti.i32)),
                             ti.f64)
@@ -271,7 +277,7 @@ class BatchEngine:
         self.par = ti.field(f64, shape=(Bp, len(PARAMS)))
         self.parv = ti.Vector.field(LANES, f64, shape=(G, len(PARAMS)))  # par, lanes
         self.ipar = ti.field(i32, shape=(Bp, len(IPARAMS)))
-        self.S = ti.field(f64, shape=(Bp, nw, nw))
+        self.S = ti.Vector.field(LANES, f64, shape=(G, nw, nw))  # contact compliance, lanes
         # sleeper slots, lanes (slot_of(i) is the same in every lane: the sleeper phases
         # run as SIMD over the lanes of a group, sleeper by sleeper)
         names = "ys vs as_ yb vb ab P asn abn phi gap".split()
@@ -404,8 +410,6 @@ class BatchEngine:
             for k in range(self.nipar):
                 self.ipar[b, k] = ipar[b, k]
             for j in range(self.nw):
-                for k in range(self.nw):
-                    self.S[b, j, k] = S[b, j, k]
                 self.F[b, j] = F[b, j]
                 self.fw[b, j] = 0.0
                 self.zw[b, j] = 0.0
@@ -438,6 +442,9 @@ class BatchEngine:
         for g, k in ti.ndrange(self.G, self.npar):
             for l in ti.static(range(LANES)):
                 self.parv[g, k][l] = par[g * LANES + l, k]
+        for g, j, k in ti.ndrange(self.G, self.nw, self.nw):
+            for l in ti.static(range(LANES)):
+                self.S[g, j, k][l] = S[g * LANES + l, j, k]
         # sleeper slots: one task per group and slot (a lane store rewrites its vector)
         for g, i in ti.ndrange(self.G, self.ns):
             for l in ti.static(range(LANES)):
@@ -840,7 +847,9 @@ class BatchEngine:
 
     @ti.func
     def lane_contact(self, g, l, n):
-        """Step 4b: wheels implicit with the rail; contact forces by Gauss-Seidel-Newton."""
+        """Step 4b for instance b = lane l of group g: the wheels' compressions without
+        contact force (the wheels are implicit with the rail), for group_contact; a
+        prescribed load's forces."""
         b = g * LANES + l
         nq = self.nq
         nw = self.nw
@@ -853,9 +862,8 @@ class BatchEngine:
         if kind == CONTACT_PRESCRIBED:
             for j in range(nw):
                 self.F[b, j] = self.fg[b, nq + j]
+                self.Fv[g, j][l] = self.F[b, j]
         else:
-            G = self.par[b, PIDX["G"]]
-            kH = self.par[b, PIDX["kH"]]
             for j in range(nw):
                 r = nq + j
                 # x holds the Taylor prediction x_n + dt v + dt^2/2 a, so the Newmark
@@ -870,20 +878,47 @@ class BatchEngine:
                         irr += self.profile_at(b, s1 - self.woff[j])
                 self.zw[b, j] = irr
                 self.dstar[b, j] = ustar - (self.y[g, self.wdof[j] + HB][l] + yr_far) - irr
-            for _sweep in range(30):
-                change = 0.0
+
+    @ti.func
+    def group_contact(self, g):
+        """Step 4b for the lanes of group g that solve contact (neither diverged nor
+        prescribed): the contact forces by Gauss-Seidel over the wheels from the
+        compressions of lane_contact, each wheel's law solved in all lanes at once
+        (contact_solve); a lane stops sweeping when its own largest change is small, as
+        alone."""
+        b0 = g * LANES
+        Gv = self.lane_vector(g, "G")
+        kHv = self.lane_vector(g, "kH")
+        kind = ti.Vector([0] * LANES)
+        todo = ti.Vector([0] * LANES)
+        for l in ti.static(range(LANES)):
+            b = b0 + l
+            kind[l] = self.ipar[b, IIDX["contact"]]
+            if self.ipar[b, IIDX["diverged"]] == 0 and kind[l] != CONTACT_PRESCRIBED:
+                todo[l] = 1
+        run = todo
+        nw = self.nw
+        for _sweep in range(30):
+            if todo.sum() == 0:
+                break
+            change = ti.Vector([0.0] * LANES)
+            for j in range(nw):
+                c = ti.Vector([0.0] * LANES)
+                for l in ti.static(range(LANES)):
+                    c[l] = self.dstar[b0 + l, j]
+                for k in range(nw):
+                    if k != j:
+                        c -= self.S[g, j, k] * self.Fv[g, k]
+                Fn = contact_solve(c, self.S[g, j, j], Gv, kHv, kind, self.Fv[g, j])
+                change = ti.max(change, ti.abs(Fn - self.Fv[g, j]))
+                self.Fv[g, j] = ti.select(todo != 0, Fn, self.Fv[g, j])
+            todo = todo & ti.cast(change > 1e-7, ti.i32)
+            if nw == 1:
+                break
+        for l in ti.static(range(LANES)):
+            if run[l] != 0:
                 for j in range(nw):
-                    c = self.dstar[b, j]
-                    for k in range(nw):
-                        if k != j:
-                            c -= self.S[b, j, k] * self.F[b, k]
-                    Fn = contact_solve(c, self.S[b, j, j], G, kH, kind, self.F[b, j])
-                    change = ti.max(change, ti.abs(Fn - self.F[b, j]))
-                    self.F[b, j] = Fn
-                if change <= 1e-7 or nw == 1:
-                    break
-        for j in range(nw):
-            self.Fv[g, j][l] = self.F[b, j]
+                    self.F[b0 + l, j] = self.Fv[g, j][l]
 
     @ti.func
     def lane_correct(self, g, l, n):
@@ -1038,6 +1073,7 @@ class BatchEngine:
         for l in range(LANES):
             if self.ipar[b0 + l, IIDX["diverged"]] == 0:
                 self.lane_contact(g, l, n)
+        self.group_contact(g)
         # rail: u = u* + Z F, Newmark update, history terms for the next step; the largest
         # |u| and the sum of u (NaN and inf propagate through it) of each lane
         umax = ti.Vector([0.0] * LANES)
