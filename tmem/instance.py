@@ -200,16 +200,14 @@ def _running_start(inst: Instance, wheels_static: np.ndarray) -> None:
     nq = veh.n_upper
     z_at = inst.roughness
     if nq:
-        from .vehicle import RUN_UP_STEP_S
-
-        T = veh.run_up_duration()
-        t = np.linspace(-T, 0.0, int(round(T / RUN_UP_STEP_S)) + 1)
+        t = veh.run_up_times()
         x = s0 + V * t[:, None] - off[None, :]  # the wheels' track positions, (N + 1, nw)
         if inst.profile is not None:  # the run's grid covers the run only: the run-up's own
             from .irregularity import profile_grid
 
-            x0, dx, zg = profile_grid(inst.scenario.irregularity, float(x.min()) - 1.0,
-                                      float(x.max()) + 1.0)
+            x0, dx, zg = profile_grid(inst.scenario.irregularity,
+                                      s0 + V * t[0] - float(np.max(off)) - 1.0,
+                                      s0 - float(np.min(off)) + 1.0)
             # the grid values linearly interpolated (1/32 of the shortest wavelength apart:
             # it moves the upper DOFs' rates by ~1e-3 of themselves, against the spline)
             t_grid = (x.ravel() - x0) / dx
@@ -402,13 +400,30 @@ def effective_factors(insts: list[Instance]) -> tuple[np.ndarray, np.ndarray, np
     shape (B, n_wheels, n_dof); the contact compliance S, shape (B, n_wheels, n_wheels): the
     compression change of wheel j per unit force at wheel k, rail plus wheel inertia."""
     first = insts[0]
-    keff = []
-    for inst in insts:
-        num = inst.scenario.numerics
-        c = newmark_constants(num.dt, num.newmark_gamma, num.newmark_beta)
-        C, K = rail_damping_stiffness(inst)
-        keff.append(rl.apply_fixed(K + c["a0"] * inst.bands.M + c["a1"] * C, inst.mesh.fixed_dofs))
-    lu = rl.band_lu(np.stack(keff))
+    if all(i.bands is first.bands for i in insts):  # one rail: the stack at once
+        bands = first.bands
+        col = lambda xs: np.array(xs, dtype=float)[:, None, None]  # noqa: E731
+        cs = [newmark_constants(i.scenario.numerics.dt, i.scenario.numerics.newmark_gamma,
+                                i.scenario.numerics.newmark_beta) for i in insts]
+        winkler = [i.track.kind == "winkler" for i in insts]
+        kf = col([i.track.winkler_k if w else 0.0 for i, w in zip(insts, winkler)])
+        cf = col([i.track.winkler_c if w else 0.0 for i, w in zip(insts, winkler)])
+        V = col([i.speed for i in insts])
+        # the elementwise arithmetic of rail_damping_stiffness, in its order
+        C = -2.0 * V * bands.G + cf * bands.W + bands.A
+        K = bands.K - V * V * bands.Kc + kf * bands.W - cf * V * bands.Wd - V * bands.Ad
+        keff = rl.apply_fixed(K + col([c["a0"] for c in cs]) * bands.M
+                              + col([c["a1"] for c in cs]) * C, first.mesh.fixed_dofs)
+    else:
+        keff = []
+        for inst in insts:
+            num = inst.scenario.numerics
+            c = newmark_constants(num.dt, num.newmark_gamma, num.newmark_beta)
+            C, K = rail_damping_stiffness(inst)
+            keff.append(rl.apply_fixed(K + c["a0"] * inst.bands.M + c["a1"] * C,
+                                       inst.mesh.fixed_dofs))
+        keff = np.stack(keff)
+    lu = rl.band_lu(keff)
     nw = first.vehicle.n_wheels
     e = np.zeros((nw, first.mesh.n_dof))
     e[np.arange(nw), first.wheel_dofs] = 1.0

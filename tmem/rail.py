@@ -476,16 +476,17 @@ def layer_bands(rail: Rail, mesh: RailMesh) -> tuple[np.ndarray, np.ndarray]:
 
 
 def apply_fixed(band: np.ndarray, fixed: tuple[int, ...], diag: float = 1.0) -> np.ndarray:
-    """Constrain DOFs: zero their rows and columns, put ``diag`` on the diagonal."""
+    """Constrain DOFs: zero their rows and columns, put ``diag`` on the diagonal (band
+    (..., n, 7): one matrix or a stack)."""
     b = band.copy()
-    n = b.shape[0]
+    n = b.shape[-2]
     for p in fixed:
-        b[p, :] = 0.0
+        b[..., p, :] = 0.0
         for j in range(BAND):
             q = p - (j - HALF_BAND)  # row q has column p at index 3 + p - q
             if 0 <= q < n:
-                b[q, HALF_BAND + p - q] = 0.0
-        b[p, HALF_BAND] = diag
+                b[..., q, HALF_BAND + p - q] = 0.0
+        b[..., p, HALF_BAND] = diag
     return b
 
 

@@ -46,9 +46,9 @@ def divergence_bounds(inst) -> tuple[float, float, np.ndarray]:
     (contact force [N], track displacement [m], per vehicle DOF [m or rad], shape (nd,))."""
     sc = inst.scenario
     y_rail = inst.u0[0::2] + inst.y_far[0]
-    static = [np.max(np.abs(y_rail)), np.max(np.abs(inst.ys0), initial=0.0),
-              np.max(np.abs(inst.yb0), initial=0.0), *(abs(y) for y in inst.y_far)]
-    d_track = float(max(static))
+    static = [float(np.abs(y_rail).max()), float(np.abs(inst.ys0).max(initial=0.0)),
+              float(np.abs(inst.yb0).max(initial=0.0)), *(abs(float(y)) for y in inst.y_far)]
+    d_track = max(static)
     gap = max((v.gap for v in sc.voids), default=0.0)
     amp = sc.irregularity.amplitude if sc.irregularity.kind == "sine" else 0.0
     slack = 2.0 * (gap + amp)

@@ -71,8 +71,13 @@ class VehicleSystem:
 
     def run_up_duration(self) -> float:
         """[s] how long :meth:`running_upper` lets the vehicle run before the start."""
-        G, _, _ = _run_up_operator(self)
+        G, _, _, _ = _run_up_operator(self)
         return (G.shape[1] // self.n_wheels - 1) * RUN_UP_STEP_S
+
+    def run_up_times(self) -> np.ndarray:
+        """[s] the times -N h .. 0 of the rows of :meth:`running_upper`'s wheel path
+        (read-only)."""
+        return _run_up_operator(self)[3]
 
     def running_upper(self, wheel_path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Upper DOFs q and their rates [m, rad, m/s, rad/s] of a vehicle that has run on
@@ -83,7 +88,7 @@ class VehicleSystem:
         that a run starting there needs no long run-in. Deviations from ``static_upper``,
         exact for wheels moving linearly between the rows."""
         nq = self.n_upper
-        G, P, R = _run_up_operator(self)
+        G, P, R, _ = _run_up_operator(self)
         w = np.asarray(wheel_path, dtype=float)
         rows = G.shape[1] // self.n_wheels
         if w.shape != (rows, self.n_wheels):
@@ -113,13 +118,14 @@ def _upper_state_matrix(veh: "VehicleSystem") -> np.ndarray:
     return A
 
 
-def _run_up_operator(veh: "VehicleSystem") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(G, Phi_N, R) of VehicleSystem.running_upper: the upper state after N steps of h =
+def _run_up_operator(veh: "VehicleSystem"
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(G, Phi_N, R, t) of VehicleSystem.running_upper: the upper state after N steps of h =
     RUN_UP_STEP_S is Phi_N s_0 + sum_k G_k w_k over the wheel displacements w_k at the
     steps k = 0..N (oldest first), exact for wheels moving linearly within each step; G
     holds the G_k side by side, shape (2 n_upper, (N + 1) n_wheels), so that the sum is one
     product with the raveled path; R = -K_qq^-1 K_qw, the static upper DOFs per unit wheel
-    displacement."""
+    displacement; t the times of the path's rows."""
     key = (veh.mass.tobytes(), veh.K.tobytes(), veh.C.tobytes(), veh.n_upper)
     hit = _RUN_UP_CACHE.get(key)
     if hit is not None:
@@ -153,8 +159,11 @@ def _run_up_operator(veh: "VehicleSystem") -> tuple[np.ndarray, np.ndarray, np.n
         P = Phi @ P
     G = np.ascontiguousarray(G.transpose(1, 0, 2).reshape(m, -1))
     R = -np.linalg.solve(veh.K[:nq, :nq], veh.K[:nq, nq:])
-    _RUN_UP_CACHE[key] = (G, P, R)
-    return G, P, R
+    t = np.linspace(-n * h, 0.0, n + 1)
+    for arr in (G, P, R, t):
+        arr.flags.writeable = False
+    _RUN_UP_CACHE[key] = (G, P, R, t)
+    return G, P, R, t
 
 
 _RUN_UP_CACHE: dict = {}
