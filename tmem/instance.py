@@ -387,10 +387,14 @@ def newmark_constants(dt: float, gamma: float, beta: float) -> dict[str, float]:
     )
 
 
-def rail_damping_stiffness(inst: Instance) -> tuple[np.ndarray, np.ndarray]:
+def _winkler(inst: Instance) -> tuple[float, float]:
+    """(k_f, c_f) of the track's Winkler foundation (zero for a discretely supported one)."""
     tr = inst.track
-    kf = tr.winkler_k if tr.kind == "winkler" else 0.0
-    cf = tr.winkler_c if tr.kind == "winkler" else 0.0
+    return (tr.winkler_k, tr.winkler_c) if tr.kind == "winkler" else (0.0, 0.0)
+
+
+def rail_damping_stiffness(inst: Instance) -> tuple[np.ndarray, np.ndarray]:
+    kf, cf = _winkler(inst)
     return inst.bands.damping(inst.speed, cf), inst.bands.stiffness(inst.speed, kf, cf)
 
 
@@ -400,38 +404,29 @@ def effective_factors(insts: list[Instance]) -> tuple[np.ndarray, np.ndarray, np
     shape (B, n_wheels, n_dof); the contact compliance S, shape (B, n_wheels, n_wheels): the
     compression change of wheel j per unit force at wheel k, rail plus wheel inertia."""
     first = insts[0]
+    cs = [newmark_constants(i.scenario.numerics.dt, i.scenario.numerics.newmark_gamma,
+                            i.scenario.numerics.newmark_beta) for i in insts]
     if all(i.bands is first.bands for i in insts):  # one rail: the stack at once
-        bands = first.bands
         col = lambda xs: np.array(xs, dtype=float)[:, None, None]  # noqa: E731
-        cs = [newmark_constants(i.scenario.numerics.dt, i.scenario.numerics.newmark_gamma,
-                                i.scenario.numerics.newmark_beta) for i in insts]
-        winkler = [i.track.kind == "winkler" for i in insts]
-        kf = col([i.track.winkler_k if w else 0.0 for i, w in zip(insts, winkler)])
-        cf = col([i.track.winkler_c if w else 0.0 for i, w in zip(insts, winkler)])
+        kf, cf = (col(v) for v in zip(*(_winkler(i) for i in insts)))
         V = col([i.speed for i in insts])
-        # the elementwise arithmetic of rail_damping_stiffness, in its order
-        C = -2.0 * V * bands.G + cf * bands.W + bands.A
-        K = bands.K - V * V * bands.Kc + kf * bands.W - cf * V * bands.Wd - V * bands.Ad
-        keff = rl.apply_fixed(K + col([c["a0"] for c in cs]) * bands.M
-                              + col([c["a1"] for c in cs]) * C, first.mesh.fixed_dofs)
+        b = first.bands
+        keff = (b.stiffness(V, kf, cf) + col([c["a0"] for c in cs]) * b.M
+                + col([c["a1"] for c in cs]) * b.damping(V, cf))
     else:
         keff = []
-        for inst in insts:
-            num = inst.scenario.numerics
-            c = newmark_constants(num.dt, num.newmark_gamma, num.newmark_beta)
+        for inst, c in zip(insts, cs):
             C, K = rail_damping_stiffness(inst)
-            keff.append(rl.apply_fixed(K + c["a0"] * inst.bands.M + c["a1"] * C,
-                                       inst.mesh.fixed_dofs))
+            keff.append(K + c["a0"] * inst.bands.M + c["a1"] * C)
         keff = np.stack(keff)
+    keff = rl.apply_fixed(keff, first.mesh.fixed_dofs)
     lu = rl.band_lu(keff)
     nw = first.vehicle.n_wheels
     e = np.zeros((nw, first.mesh.n_dof))
     e[np.arange(nw), first.wheel_dofs] = 1.0
     Z = rl.band_solve(lu[:, None], np.broadcast_to(e, (len(insts),) + e.shape))
     S = np.swapaxes(Z[:, :, first.wheel_dofs], 1, 2).copy()
-    for k, inst in enumerate(insts):
+    for k, (inst, c) in enumerate(zip(insts, cs)):
         if not inst.vehicle.prescribed:
-            num = inst.scenario.numerics
-            a0 = newmark_constants(num.dt, num.newmark_gamma, num.newmark_beta)["a0"]
-            S[k] += np.diag(1.0 / (a0 * inst.vehicle.mass[inst.vehicle.n_upper:]))
+            S[k] += np.diag(1.0 / (c["a0"] * inst.vehicle.mass[inst.vehicle.n_upper:]))
     return lu, Z, S

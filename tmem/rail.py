@@ -415,10 +415,12 @@ class RailBands:
     A: np.ndarray  # absorbing-layer damping int alpha (rho_A Ny Ny^T + rho_I Npsi Npsi^T)
     Ad: np.ndarray  # its convective part int alpha (rho_A Ny Ny'^T + rho_I Npsi Npsi'^T)
 
-    def damping(self, speed: float, c_f: float = 0.0) -> np.ndarray:
+    def damping(self, speed, c_f=0.0) -> np.ndarray:
+        """C(V); speed and c_f scalars, or arrays (B, 1, 1) for a stack (B, n, 7)."""
         return -2.0 * speed * self.G + c_f * self.W + self.A
 
-    def stiffness(self, speed: float, k_f: float = 0.0, c_f: float = 0.0) -> np.ndarray:
+    def stiffness(self, speed, k_f=0.0, c_f=0.0) -> np.ndarray:
+        """K(V); speed, k_f and c_f scalars, or arrays (B, 1, 1) for a stack (B, n, 7)."""
         return (self.K - speed * speed * self.Kc + k_f * self.W - c_f * speed * self.Wd
                 - speed * self.Ad)
 

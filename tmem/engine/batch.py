@@ -117,12 +117,6 @@ def task_stride(groups: int, threads: int) -> int:
     return s
 
 
-def eng_threads() -> int:
-    from .kernels import threads
-
-    return threads()
-
-
 def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
               done: list[int] | None = None, total: int = 0, record: bool = True,
               frame_every: int = 0, final_state: bool = False) -> list[RunResult]:
@@ -229,7 +223,7 @@ def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
     t_kernel = time.perf_counter()
     for n0 in range(0, n_max, chunk_steps):
         n1 = min(n0 + chunk_steps, n_max)
-        eng.advance(n0, n1, g_active, task_stride(g_active, eng_threads()))
+        eng.advance(n0, n1, g_active, task_stride(g_active, eng.threads))
         if progress is not None:
             done[0] += sum(max(0, min(n1, i.n_total) - n0) for i in insts)
             progress(done[0], total)

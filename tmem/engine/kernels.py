@@ -94,12 +94,6 @@ def init(threads: int | None = None, debug: bool | None = None) -> None:
     _initialised.update(threads=threads, debug=debug)
 
 
-def threads() -> int:
-    """The CPU threads Taichi runs kernels on (after init)."""
-    init()
-    return _initialised["threads"]
-
-
 
 # ---------------------------------------------------------------------- laws (tmem.laws twins)
 @ti.func
@@ -231,6 +225,7 @@ class BatchEngine:
 
     def __init__(self, B, n, ns, nq, nw, nv, nrec, winkler, nfr=0, layer=False, nprof=0):
         init()
+        self.threads = _initialised["threads"]  # CPU threads the kernels run on
         G = n_groups(B)
         Bp = G * LANES
         if not 1 <= nw <= MAX_WHEELS:
@@ -831,7 +826,6 @@ class BatchEngine:
             abn = self.abn[g, sl]
             vs1 = (self.vs[g, sl] + 0.5 * dt * (self.as_[g, sl] + asn)) * q
             vb1 = (self.vb[g, sl] + 0.5 * dt * (self.ab[g, sl] + abn)) * q
-            on = act != 0
             self.vs[g, sl] = ti.select(on, vs1, self.vs[g, sl])
             self.as_[g, sl] = ti.select(on, asn - alpha * vs1, self.as_[g, sl])
             self.vb[g, sl] = ti.select(on, vb1, self.vb[g, sl])
