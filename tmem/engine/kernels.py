@@ -275,7 +275,7 @@ class BatchEngine:
         self.S = ti.Vector.field(LANES, f64, shape=(G, nw, nw))  # contact compliance, lanes
         # sleeper slots, lanes (slot_of(i) is the same in every lane: the sleeper phases
         # run as SIMD over the lanes of a group, sleeper by sleeper)
-        names = "ys vs as_ yb vb ab P asn abn phi gap".split()
+        names = "ys vs as_ yb vb ab P phi gap".split()
         for nm in names:
             setattr(self, nm, vec())
         self.tl = ti.Vector.field(LANES, i32)
@@ -454,8 +454,6 @@ class BatchEngine:
             self.vb[g, i] = ti.Vector([0.0] * LANES)
             self.ab[g, i] = ti.Vector([0.0] * LANES)
             self.P[g, i] = ti.Vector([0.0] * LANES)
-            self.asn[g, i] = ti.Vector([0.0] * LANES)
-            self.abn[g, i] = ti.Vector([0.0] * LANES)
 
     @ti.kernel
     def upload_profiles(self, zp: ti.types.ndarray()):
@@ -773,13 +771,28 @@ class BatchEngine:
         lo, hi, run, LO, HI = self.group_window(g)
         ns = self.ns
         zero = ti.Vector([0.0] * LANES)
+        # the sleepers' and ballast masses' bounds: the largest |y| and the sum of y (NaN and
+        # inf propagate through it) of each lane over its window
+        ys_max = zero
+        ys_sum = zero
+        yb_max = zero
+        yb_sum = zero
+        # one pass in increasing i: the left neighbour's predicted ballast velocity is carried
+        # from its own iteration (its vb, ab are already new), the right one is not yet new
+        vbp_left = zero
         for i in range(LO, HI + 1):
             sl = self.slot(i)
             act = run & (i >= lo) & (i <= hi)
-            vsp = self.vs[g, sl] + dt * self.as_[g, sl]
-            vbp = self.vb[g, sl] + dt * self.ab[g, sl]
+            on = act != 0
+            vs0 = self.vs[g, sl]
+            as0 = self.as_[g, sl]
+            vb0 = self.vb[g, sl]
+            ab0 = self.ab[g, sl]
+            ys = self.ys[g, sl]
             yb = self.yb[g, sl]
-            f = support_force(self.ys[g, sl] - yb, vsp - vbp, k2, c2, self.phi[g, sl],
+            vsp = vs0 + dt * as0
+            vbp = vb0 + dt * ab0
+            f = support_force(ys - yb, vsp - vbp, k2, c2, self.phi[g, sl],
                               self.gap[g, sl], self.tl[g, sl])
             asn = (self.P[g, sl] - f + gs) * ms_inv
             sll = sl - 1
@@ -791,30 +804,19 @@ class BatchEngine:
             left = i > lo
             right = i < hi
             ybl = ti.select(left, self.yb[g, sll], yb_far)
-            vbl = ti.select(left, self.vb[g, sll] + dt * self.ab[g, sll], zero)
+            vbl = ti.select(left, vbp_left, zero)
             ybr = ti.select(right, self.yb[g, slr], yb_far)
             vbr = ti.select(right, self.vb[g, slr] + dt * self.ab[g, slr], zero)
+            vbp_left = vbp
             # Eq. 1d: support, subgrade, shear coupling to the neighbouring ballast masses
             fb = f - k3 * yb - c3 * vbp - kbs * (2 * yb - ybl - ybr) - cbs * (2 * vbp - vbl - vbr) + gb
-            on = act != 0
-            self.asn[g, sl] = ti.select(on, asn, self.asn[g, sl])
-            self.abn[g, sl] = ti.select(on, fb * mb_inv, self.abn[g, sl])
-        # the sleepers' and ballast masses' bounds: the largest |y| and the sum of y (NaN and
-        # inf propagate through it) of each lane over its window
-        ys_max = zero
-        ys_sum = zero
-        yb_max = zero
-        yb_sum = zero
-        for i in range(LO, HI + 1):
-            sl = self.slot(i)
-            act = run & (i >= lo) & (i <= hi)
-            on = act != 0
-            ys = ti.select(on, self.ys[g, sl], zero)
-            yb = ti.select(on, self.yb[g, sl], zero)
-            ys_max = ti.max(ys_max, ti.abs(ys))
-            ys_sum += ys
-            yb_max = ti.max(yb_max, ti.abs(yb))
-            yb_sum += yb
+            abn = fb * mb_inv
+            ysm = ti.select(on, ys, zero)
+            ybm = ti.select(on, yb, zero)
+            ys_max = ti.max(ys_max, ti.abs(ysm))
+            ys_sum += ysm
+            yb_max = ti.max(yb_max, ti.abs(ybm))
+            yb_sum += ybm
             # in an absorbing layer the sleeper and the ballast mass are damped at the rail's
             # rate alpha too (mass-proportional, tmem.rail), trapezoidal in the new velocity:
             # v1 = v0 + dt/2 (a0 + a* - alpha v1), stable for any alpha dt
@@ -822,14 +824,12 @@ class BatchEngine:
             if ti.static(self.layer):
                 alpha = self.layer_rate(b0, i * Ls - s1)
             q = 1.0 / (1.0 + 0.5 * dt * alpha)
-            asn = self.asn[g, sl]
-            abn = self.abn[g, sl]
-            vs1 = (self.vs[g, sl] + 0.5 * dt * (self.as_[g, sl] + asn)) * q
-            vb1 = (self.vb[g, sl] + 0.5 * dt * (self.ab[g, sl] + abn)) * q
-            self.vs[g, sl] = ti.select(on, vs1, self.vs[g, sl])
-            self.as_[g, sl] = ti.select(on, asn - alpha * vs1, self.as_[g, sl])
-            self.vb[g, sl] = ti.select(on, vb1, self.vb[g, sl])
-            self.ab[g, sl] = ti.select(on, abn - alpha * vb1, self.ab[g, sl])
+            vs1 = (vs0 + 0.5 * dt * (as0 + asn)) * q
+            vb1 = (vb0 + 0.5 * dt * (ab0 + abn)) * q
+            self.vs[g, sl] = ti.select(on, vs1, vs0)
+            self.as_[g, sl] = ti.select(on, asn - alpha * vs1, as0)
+            self.vb[g, sl] = ti.select(on, vb1, vb0)
+            self.ab[g, sl] = ti.select(on, abn - alpha * vb1, ab0)
         for l in range(LANES):
             b = b0 + l
             if run[l] != 0:
