@@ -1037,11 +1037,19 @@ class BatchEngine:
         y3 = ti.Vector([0.0] * LANES)
         gyro = -2.0 * Vv
         for p in range(nr):
+            # the convective (and Winkler) bands are shared and scaled per lane: their sums
+            # are taken first and scaled once (two independent chains)
             acc = self.R[g, p + HB]
+            accg = ti.Vector([0.0] * LANES)
+            accw = ti.Vector([0.0] * LANES)
             for j in ti.static(range(NB)):
-                acc += self.Mb[j][p] * self.w1[g, p + j] + (self.Gb[j][p] * gyro) * self.w2[g, p + j]
+                acc += self.Mb[j][p] * self.w1[g, p + j]
+                accg += self.Gb[j][p] * self.w2[g, p + j]
                 if ti.static(self.winkler):
-                    acc += (self.Wb[j][p] * cfv) * self.w2[g, p + j]
+                    accw += self.Wb[j][p] * self.w2[g, p + j]
+            acc += gyro * accg
+            if ti.static(self.winkler):
+                acc += cfv * accw
             if ti.static(self.layer):
                 if p < self.lay_rows[None] or p >= nr - self.lay_rows[None]:
                     for j in ti.static(range(NB)):
