@@ -732,8 +732,9 @@ def op_count(n_dof: int, n_sleepers: float, n_wheels: int, n_dof_vehicle: int,
     Terms (per instance-step):
 
     * rail_init  R = sw grav:                                  n
-    * rail_rhs   7 band entries x (M w1, (G gyro) w2: 3 mul + 2 add): 35 n; Winkler
-      (W cf) w2: + 21 n; absorbing rows A w2 (2 flops x 7) on 2 L rows: 28 L; gyro: 1
+    * rail_rhs   7 band entries x (M w1, G w2: 2 mul + 2 add), the G sum scaled by gyro
+      once (2): 30 n; Winkler W w2 (7 x 2) scaled by cf (2): + 16 n; absorbing rows A w2
+      (2 flops x 7) on 2 L rows: 28 L; gyro: 1
     * rail_forward  acc - LU2 y1 - LU1 y2 - LU0 y3:            6 n
     * rail_backward (y - LU4 x1 - LU5 x2 - LU6 x3) LU3:         7 n
     * rail_update   u* + Z F (2 w), an (6), vn (4), usum (1), w1 (5), w2 (5): (21 + 2 w) n
@@ -747,8 +748,9 @@ def op_count(n_dof: int, n_sleepers: float, n_wheels: int, n_dof_vehicle: int,
       change 1; per Newton iteration 16 (q: 4, g: 3, update: 6, test: 3):
       S w (2 w + 1) + S w I 16
     * wheel_correct  un 3, an 2, xd 4:                          9 w
-    * sleeper_correct  s(n+1) 3, segment 6; per sleeper: vs*, vb* 4, d, dd 2, support 4
-      (tensionless + 5), asn 3, neighbours' vb* 4 (not at the ends: - 4), fb 15, abn 1;
+    * sleeper_correct  s(n+1) 3, segment 6; per sleeper (one pass): vs*, vb* 4, d, dd 2,
+      support 4 (tensionless + 5), asn 3, the right neighbour's vb* 2 (the left one's is
+      carried from its own iteration), fb 15, abn 1;
       velocity Verlet: q 4, vs, as 7, vb, ab 7; with layers + 6 (r, depth) and + 2 (the
       cube) per sleeper (0.5 dt, 3 per sleeper, is loop-invariant); the bounds: sums of y 2
       (and abs, max: other 4)
@@ -768,8 +770,8 @@ def op_count(n_dof: int, n_sleepers: float, n_wheels: int, n_dof_vehicle: int,
     * rail_update  y 8, Z 8 w, u v a 24, u v a w1 w2 40:        (72 + 8 w) n
     * sleeper_predict  per sleeper: ys yb vs as vb ab 48, ys yb P 24, u v a at 4 DOFs 96,
       R at 4 DOFs read + write 64:                              232 m
-    * sleeper_correct  per sleeper: loop 1 reads 9 f64 + tl, writes asn abn: 92; loop 2 reads
-      8 f64, writes 4: 96:                                      188 m
+    * sleeper_correct  per sleeper: reads ys yb vs as vb ab P phi gap + tl, writes
+      vs as vb ab:                                              108 m
     * vehicle_predict  x xd xdd 24 d, xdp x 16 d, K C wheel rows 16 w d, fg fw 16 w
     * contact  x fw minv xdd y 40 w, xdp zw delta* 24 w, woff 2 w, S 8 w^2,
       F and delta* per sweep 24 S w, Fv 8 w
@@ -796,7 +798,7 @@ def op_count(n_dof: int, n_sleepers: float, n_wheels: int, n_dof_vehicle: int,
                        transcendental=float(trans), bytes=float(bytes_))
 
     term("rail_init", n, 10 * n)
-    term("rail_rhs", 35 * n + (21 * n if winkler else 0) + 28 * L + 1,
+    term("rail_rhs", 30 * n + (16 * n if winkler else 0) + 28 * L + 1,
          85 * n + (14 * n if winkler else 0) + 14 * 2 * L)
     term("rail_forward", 6 * n, 0)  # its bytes are in rail_rhs (fused loop)
     term("rail_backward", 7 * n, 48 * n)
@@ -809,9 +811,9 @@ def op_count(n_dof: int, n_sleepers: float, n_wheels: int, n_dof_vehicle: int,
     term("contact_gs", S * w * (2 * w + 1) + S * w * I * 16,
          8 * w * w + 24 * S * w + 8 * w, other=S * w * (2 + 3 * I))
     term("wheel_correct", 9 * w, 80 * w)
-    per_sc = 4 + 2 + 4 + 3 + 4 + 15 + 1 + 4 + 7 + 7 + (6 if layer else 0)
-    term("sleeper_correct", 3 + 6 + (per_sc + 2 + (2 if layer else 0)) * m - 4 + 5 * tensionless,
-         188 * m, invariant=3 * m, other=(8 if layer else 4) * m + 2 * tensionless)
+    per_sc = 4 + 2 + 4 + 3 + 2 + 15 + 1 + 4 + 7 + 7 + (6 if layer else 0)
+    term("sleeper_correct", 3 + 6 + (per_sc + 2 + (2 if layer else 0)) * m + 5 * tensionless,
+         108 * m, invariant=3 * m, other=(8 if layer else 4) * m + 2 * tensionless)
     term("vehicle_upper", q * (4 * d + 5), 16 * q * d + 48 * q + 16 * d)
     term("stats", 2 * w, 8 * d + 16 + 8 * w + 32 * w + 32, other=4 * w)
     term("params", 0, 8 * len(PARAMS) + 4 * len(IPARAMS))
@@ -821,7 +823,7 @@ def op_count(n_dof: int, n_sleepers: float, n_wheels: int, n_dof_vehicle: int,
     ns_slots = math.ceil(m) + 3
     lane = 32 * (7 * (n + 2 * HB) + 7 * n + w * n + w)
     shared = 8 * NB * n * (3 + (1 if winkler else 0)) + 12 * n
-    per_inst = ((8 * 11 + 4) * ns_slots + 8 * (2 * d * d + 8 * d + w * w + 6 * w)
+    per_inst = ((8 * 9 + 4) * ns_slots + 8 * (2 * d * d + 8 * d + w * w + 6 * w)
                 + 8 * len(PARAMS) + 4 * len(IPARAMS))
     return dict(flops=tot["flops"], bytes=tot["bytes"], invariant_flops=tot["invariant"],
                 other_ops=tot["other"], transcendental=tot["transcendental"],

@@ -4,8 +4,9 @@ Every ``ti.`` call of tmem lives in this module. One kernel call advances a batc
 steps: parallel over groups of ``LANES`` instances (the outermost loop), serial in time inside,
 so a group's state stays in cache across steps. The rail and sleeper arrays of a group are
 stored as ``LANES``-wide vectors (instance b = LANES g + l is lane l of group g): the banded
-rail solve and the sleeper phases run as SIMD over the lanes; contact and vehicle run per
-lane. A sleeper's slot is the same in every lane, so the sleeper phases walk the union of the
+rail solve, the sleeper phases, the vehicle's predictor and suspension forces and the
+contact's Gauss-Seidel run as SIMD over the lanes; the wheels' compressions (the rail profile
+under them), their Newmark update, the checks and the records run per lane. A sleeper's slot is the same in every lane, so the sleeper phases walk the union of the
 lanes' windows sleeper by sleeper, and a lane takes the results only inside its own window
 (the batch puts instances of similar speed side by side, so the union is the window).
 The threads take groups a stride apart (``advance``): two groups that run at the same time
@@ -286,18 +287,17 @@ class BatchEngine:
         self.vidx = ti.field(i32, shape=(Bp, nv1))
         self.vphi = ti.field(f64, shape=(Bp, nv1))
         self.vgap = ti.field(f64, shape=(Bp, nv1))
-        # vehicle
-        self.Kv = ti.field(f64, shape=(Bp, nd, nd))
-        self.Cv = ti.field(f64, shape=(Bp, nd, nd))
-        self.minv = ti.field(f64, shape=(Bp, nd))
-        self.fg = ti.field(f64, shape=(Bp, nd))
-        self.x = ti.field(f64, shape=(Bp, nd))
-        self.xd = ti.field(f64, shape=(Bp, nd))
-        self.xdd = ti.field(f64, shape=(Bp, nd))
-        self.xdp = ti.field(f64, shape=(Bp, nd))
+        # vehicle, lanes: stiffness and damping rows, 1 / mass, gravity loads; state x, x_t,
+        # x_tt and xdp (the predicted velocity; for a wheel, its Newmark predictor); fw the
+        # suspension forces on the wheels
+        self.Kv, self.Cv = vec(), vec()
+        ti.root.dense(ti.ijk, (G, nd, nd)).place(self.Kv, self.Cv)
+        self.minv, self.fg, self.x, self.xd, self.xdd, self.xdp = (vec() for _ in range(6))
+        ti.root.dense(ti.ij, (G, nd)).place(self.minv, self.fg, self.x, self.xd, self.xdd,
+                                            self.xdp)
+        self.fw = ti.Vector.field(LANES, f64, shape=(G, nw))
         self.F = ti.field(f64, shape=(Bp, nw))
         self.dstar = ti.field(f64, shape=(Bp, nw))  # wheel compressions without contact force
-        self.fw = ti.field(f64, shape=(Bp, nw))
         self.zw = ti.field(f64, shape=(Bp, nw))  # rail profile under each wheel [m]
         # gridded rail profiles (tmem.irregularity), ipar irr_n points each (0: none)
         self.nprof = nprof
@@ -406,7 +406,6 @@ class BatchEngine:
                 self.ipar[b, k] = ipar[b, k]
             for j in range(self.nw):
                 self.F[b, j] = F[b, j]
-                self.fw[b, j] = 0.0
                 self.zw[b, j] = 0.0
                 self.fmax[b, j] = -ti.math.inf
                 self.fmin[b, j] = ti.math.inf
@@ -415,15 +414,6 @@ class BatchEngine:
                 self.vphi[b, k] = vphi[b, k]
                 self.vgap[b, k] = vgap[b, k]
             for r in range(self.nd):
-                for k in range(self.nd):
-                    self.Kv[b, r, k] = Kv[b, r, k]
-                    self.Cv[b, r, k] = Cv[b, r, k]
-                self.minv[b, r] = veh[b, 0, r]
-                self.fg[b, r] = veh[b, 1, r]
-                self.x[b, r] = veh[b, 2, r]
-                self.xd[b, r] = veh[b, 3, r]
-                self.xdd[b, r] = veh[b, 4, r]
-                self.xdp[b, r] = 0.0
                 self.xlim[b, r] = xlim[b, r]
             for k in ti.static(range(len(LIMITS))):
                 self.lim[b, k] = lim[b, k]
@@ -440,6 +430,21 @@ class BatchEngine:
         for g, j, k in ti.ndrange(self.G, self.nw, self.nw):
             for l in ti.static(range(LANES)):
                 self.S[g, j, k][l] = S[g * LANES + l, j, k]
+        for g, r, k in ti.ndrange(self.G, self.nd, self.nd):
+            for l in ti.static(range(LANES)):
+                self.Kv[g, r, k][l] = Kv[g * LANES + l, r, k]
+                self.Cv[g, r, k][l] = Cv[g * LANES + l, r, k]
+        for g, r in ti.ndrange(self.G, self.nd):
+            for l in ti.static(range(LANES)):
+                b = g * LANES + l
+                self.minv[g, r][l] = veh[b, 0, r]
+                self.fg[g, r][l] = veh[b, 1, r]
+                self.x[g, r][l] = veh[b, 2, r]
+                self.xd[g, r][l] = veh[b, 3, r]
+                self.xdd[g, r][l] = veh[b, 4, r]
+            self.xdp[g, r] = ti.Vector([0.0] * LANES)
+        for g, j in ti.ndrange(self.G, self.nw):
+            self.fw[g, j] = ti.Vector([0.0] * LANES)
         # sleeper slots: one task per group and slot (a lane store rewrites its vector)
         for g, i in ti.ndrange(self.G, self.ns):
             for l in ti.static(range(LANES)):
@@ -582,11 +587,8 @@ class BatchEngine:
     # ------------------------------------------------------------------ per-lane phases
     @ti.func
     def lane_predict(self, g, l, n):
-        """Step 1 and the vehicle's part of steps 2-3 for instance b = lane l of group g:
-        sleepers entering the segment, vehicle predictor, suspension forces on the wheels."""
+        """Step 1 for instance b = lane l of group g: sleepers entering the segment."""
         b = g * LANES + l
-        dt = self.par[b, PIDX["dt"]]
-        half = 0.5 * dt * dt
         lo = self.wlo[b]
         hi = self.whi[b]
         hprev = self.ipar[b, IIDX["hi_prev"]]
@@ -611,17 +613,35 @@ class BatchEngine:
             self.tl[g, sl][l] = tl
         if hi > hprev:
             self.ipar[b, IIDX["hi_prev"]] = hi
-        # vehicle: Taylor predictor of all DOFs, suspension forces on the wheels
+
+    @ti.func
+    def group_running(self, g):
+        """The lanes of group g that have not diverged (a lane vector of 0 / 1)."""
+        run = ti.Vector([0] * LANES)
+        for l in ti.static(range(LANES)):
+            if self.ipar[g * LANES + l, IIDX["diverged"]] == 0:
+                run[l] = 1
+        return run
+
+    @ti.func
+    def group_vehicle_predict(self, g, run):
+        """The vehicle's part of steps 2-3 for the lanes run of group g: Taylor predictor of
+        all DOFs, suspension forces on the wheels."""
+        dt = self.par[g * LANES, PIDX["dt"]]
+        half = 0.5 * dt * dt
+        on = run != 0
         nd = self.nd
         for k in range(nd):
-            self.xdp[b, k] = self.xd[b, k] + dt * self.xdd[b, k]
-            self.x[b, k] = self.x[b, k] + dt * self.xd[b, k] + half * self.xdd[b, k]
+            xd = self.xd[g, k]
+            xdd = self.xdd[g, k]
+            self.xdp[g, k] = ti.select(on, xd + dt * xdd, self.xdp[g, k])
+            self.x[g, k] = ti.select(on, self.x[g, k] + dt * xd + half * xdd, self.x[g, k])
         for j in range(self.nw):
             r = self.nq + j
-            f = self.fg[b, r]
+            f = self.fg[g, r]
             for k in range(nd):
-                f -= self.Kv[b, r, k] * self.x[b, k] + self.Cv[b, r, k] * self.xdp[b, k]
-            self.fw[b, j] = f
+                f -= self.Kv[g, r, k] * self.x[g, k] + self.Cv[g, r, k] * self.xdp[g, k]
+            self.fw[g, j] = ti.select(on, f, self.fw[g, j])
 
     @ti.func
     def lane_vector(self, g, name: ti.template()):
@@ -855,15 +875,16 @@ class BatchEngine:
         s1 = self.s_at(b, n + 1)
         if kind == CONTACT_PRESCRIBED:
             for j in range(nw):
-                self.F[b, j] = self.fg[b, nq + j]
+                self.F[b, j] = self.fg[g, nq + j][l]
                 self.Fv[g, j][l] = self.F[b, j]
         else:
             for j in range(nw):
                 r = nq + j
                 # x holds the Taylor prediction x_n + dt v + dt^2/2 a, so the Newmark
                 # predictor is x - a / a0; then u_w = u_w* - F / (a0 m_w)
-                ustar = self.x[b, r] + (self.fw[b, j] * self.minv[b, r] - self.xdd[b, r]) / a0
-                self.xdp[b, r] = ustar
+                ustar = self.x[g, r][l] + (self.fw[g, j][l] * self.minv[g, r][l]
+                                           - self.xdd[g, r][l]) / a0
+                self.xdp[g, r][l] = ustar
                 irr = 0.0
                 if amp != 0.0:
                     irr = sine_irregularity(s1 - self.woff[j], amp, lam)
@@ -915,43 +936,59 @@ class BatchEngine:
                     self.F[b0 + l, j] = self.Fv[g, j][l]
 
     @ti.func
-    def lane_correct(self, g, l, n):
-        """Step 5 and statistics: wheels' Newmark update, upper vehicle accelerations
-        (velocity Verlet), records (the sleepers' part is group_correct)."""
+    def lane_wheels(self, g, l):
+        """Step 5 for the wheels of instance b = lane l of group g: their Newmark update from
+        the contact forces."""
         b = g * LANES + l
-        dt = self.par[b, PIDX["dt"]]
         a0 = self.par[b, PIDX["a0"]]
         a6 = self.par[b, PIDX["a6"]]
         a7 = self.par[b, PIDX["a7"]]
+        if self.ipar[b, IIDX["contact"]] != CONTACT_PRESCRIBED:
+            for j in range(self.nw):
+                r = self.nq + j
+                minv = self.minv[g, r][l]
+                un = self.xdp[g, r][l] - self.F[b, j] * minv / a0
+                an = (self.fw[g, j][l] - self.F[b, j]) * minv
+                xd = self.xd[g, r][l] + a6 * self.xdd[g, r][l] + a7 * an
+                self.xd[g, r][l] = xd
+                self.xdd[g, r][l] = an
+                self.x[g, r][l] = un
+                self.xdp[g, r][l] = xd
+
+    @ti.func
+    def group_vehicle_correct(self, g, run):
+        """Step 5 for the upper vehicle DOFs of the lanes run of group g: new accelerations
+        (velocity Verlet, damping at the predicted velocities), trapezoidal velocities."""
+        dt = self.par[g * LANES, PIDX["dt"]]
+        on = run != 0
+        nd = self.nd
+        for r in range(self.nq):
+            f = self.fg[g, r]
+            for k in range(nd):
+                f -= self.Kv[g, r, k] * self.x[g, k] + self.Cv[g, r, k] * self.xdp[g, k]
+            an = f * self.minv[g, r]
+            xdd = self.xdd[g, r]
+            self.xd[g, r] = ti.select(on, self.xd[g, r] + 0.5 * dt * (xdd + an), self.xd[g, r])
+            self.xdd[g, r] = ti.select(on, an, xdd)
+
+    @ti.func
+    def lane_correct(self, g, l, n):
+        """Divergence checks, statistics and records of instance b = lane l of group g
+        (after lane_wheels, group_vehicle_correct and group_correct)."""
+        b = g * LANES + l
         nq = self.nq
         nw = self.nw
         nd = self.nd
         kind = self.ipar[b, IIDX["contact"]]
-        if kind != CONTACT_PRESCRIBED:
-            for j in range(nw):
-                r = nq + j
-                un = self.xdp[b, r] - self.F[b, j] * self.minv[b, r] / a0
-                an = (self.fw[b, j] - self.F[b, j]) * self.minv[b, r]
-                self.xd[b, r] = self.xd[b, r] + a6 * self.xdd[b, r] + a7 * an
-                self.xdd[b, r] = an
-                self.x[b, r] = un
-                self.xdp[b, r] = self.xd[b, r]
         s1 = self.s_at(b, n + 1)
         lo = self.wlo[b]
         hi = self.whi[b]
-        for r in range(nq):
-            f = self.fg[b, r]
-            for k in range(nd):
-                f -= self.Kv[b, r, k] * self.x[b, k] + self.Cv[b, r, k] * self.xdp[b, k]
-            an = f * self.minv[b, r]
-            self.xd[b, r] = self.xd[b, r] + 0.5 * dt * (self.xdd[b, r] + an)
-            self.xdd[b, r] = an
         for j in range(nw):
             if not self.bounded(self.F[b, j], self.lim[b, LIDX["force"]]):
                 self.trip(b, DIV_FORCE, n, self.F[b, j])
         for k in range(nd):
-            if not self.bounded(self.x[b, k], self.xlim[b, k]):
-                self.trip(b, DIV_VEHICLE, n, self.x[b, k])
+            if not self.bounded(self.x[g, k][l], self.xlim[b, k]):
+                self.trip(b, DIV_VEHICLE, n, self.x[g, k][l])
         # statistics and records over the passage
         rec_start = self.ipar[b, IIDX["rec_start"]]
         if n + 1 >= rec_start and n < self.ipar[b, IIDX["n_total"]] and \
@@ -984,7 +1021,7 @@ class BatchEngine:
                         self.hist[b, row, self.col_rail_deflection + j] = dj
                         xw = dj
                         if kind != CONTACT_PRESCRIBED:
-                            xw = self.x[b, nq + j]
+                            xw = self.x[g, nq + j][l]
                         self.hist[b, row, self.col_wheel_displacement + j] = xw
                         self.hist[b, row, self.col_irregularity + j] = self.zw[b, j]
                     for k in range(nv):
@@ -997,7 +1034,7 @@ class BatchEngine:
                         self.hist[b, row, self.col_void_sleeper_displacement + k] = val
                         self.hist[b, row, self.col_void_ballast_displacement + k] = valb
                     for r in range(nq):
-                        self.hist[b, row, self.col_vehicle_upper + r] = self.x[b, r]
+                        self.hist[b, row, self.col_vehicle_upper + r] = self.x[g, r][l]
                 if ti.static(self.nfr > 0):
                     fe = self.ipar[b, IIDX["frame_every"]]
                     if fe > 0 and row % fe == 0 and row // fe < self.nfr and b < self.B:
@@ -1030,6 +1067,7 @@ class BatchEngine:
         for l in range(LANES):
             if self.ipar[b0 + l, IIDX["diverged"]] == 0:
                 self.lane_predict(g, l, n)
+        self.group_vehicle_predict(g, self.group_running(g))
         self.group_predict(g, n)
         # rail: right-hand side fused with the forward sweep of the banded LU solve
         y1 = ti.Vector([0.0] * LANES)
@@ -1098,6 +1136,10 @@ class BatchEngine:
             if not (self.finite(usum[l]) and umax[l] < self.lim[b0 + l, LIDX["track"]]):
                 self.trip(b0 + l, DIV_RAIL, n, umax[l] if self.finite(umax[l]) else usum[l])
         self.group_correct(g, n)
+        for l in range(LANES):
+            if self.ipar[b0 + l, IIDX["diverged"]] == 0:
+                self.lane_wheels(g, l)
+        self.group_vehicle_correct(g, self.group_running(g))
         for l in range(LANES):
             if self.ipar[b0 + l, IIDX["diverged"]] == 0:
                 self.lane_correct(g, l, n)
