@@ -94,8 +94,9 @@ def decode(hist: np.ndarray, n_wheels: int, void_slots: int, n_upper: int,
     void channel -> ``{channel name: array (n_rec, count)}`` with the first ``n_voids``
     void columns (copies)."""
     out = {}
+    slices = channel_slices(n_wheels, void_slots, n_upper)
     for ch in CHANNELS:
-        sl = channel_slices(n_wheels, void_slots, n_upper)[ch.name]
+        sl = slices[ch.name]
         if ch.per == "void":
             sl = slice(sl.start, sl.start + n_voids)
         out[ch.name] = hist[:, sl].copy()
