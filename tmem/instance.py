@@ -177,15 +177,16 @@ def build_instance(sc: Scenario, vehicle: VehicleSystem | None = None,
     inst.u0, inst.sleeper_lo, inst.sleeper_hi = st.u, st.lo, st.hi
     inst.ys0, inst.yb0, inst.x0, inst.F0 = st.ys.copy(), st.yb.copy(), st.x.copy(), st.F.copy()
     if sc.irregularity.kind != "none" and not veh.prescribed:
-        _running_start(inst, st.x[veh.n_upper:])
+        _running_start(inst, st.x)
     # accelerations that the moving-frame equations give in the static state at speed V
     inst.a0_rail = speed * st.acc_rail_v + speed * speed * st.acc_rail_v2
     inst.as0 = speed * st.acc_sleeper_v
     return inst
 
 
-def _running_start(inst: Instance, wheels_static: np.ndarray) -> None:
-    """The vehicle's state at the start of a run on a rail profile: the wheels on the
+def _running_start(inst: Instance, static_x: np.ndarray) -> None:
+    """The vehicle's state at the start of a run on a rail profile, from its static state
+    ``static_x`` (upper DOFs, then wheels) on smooth rail: the wheels on the
     profile (at rest: a wheel on the track does not follow the short waves, and on a
     roughness of 2 kHz starting it at V dz/dx left a transient the lightly damped track
     kept), and the car body and bogies as they are after a long
@@ -198,6 +199,7 @@ def _running_start(inst: Instance, wheels_static: np.ndarray) -> None:
     veh, V, s0 = inst.vehicle, inst.speed, inst.s_init
     off = veh.wheel_offsets
     nq = veh.n_upper
+    wheels_static = static_x[nq:]  # its upper part is static_upper of these
     z_at = inst.roughness
     if nq:
         t = veh.run_up_times()
@@ -212,12 +214,13 @@ def _running_start(inst: Instance, wheels_static: np.ndarray) -> None:
             # it moves the upper DOFs' rates by ~1e-3 of themselves, against the spline)
             t_grid = (x.ravel() - x0) / dx
             i = np.minimum(t_grid.astype(np.int64), len(zg) - 2)
-            w = zg[i] + (t_grid - i) * (zg[i + 1] - zg[i])
+            zi = zg[i]
+            w = zi + (t_grid - i) * (zg[i + 1] - zi)
         else:
             w = z_at(x.ravel())
         w = w.reshape(x.shape)
         q, qd = veh.running_upper(w)
-        q = veh.static_upper(wheels_static) + q
+        q = static_x[:nq] + q
     else:
         q = qd = np.zeros(0)
     yw = wheels_static + inst.roughness(s0 - off)
@@ -411,8 +414,11 @@ def effective_factors(insts: list[Instance]) -> tuple[np.ndarray, np.ndarray, np
         kf, cf = (col(v) for v in zip(*(_winkler(i) for i in insts)))
         V = col([i.speed for i in insts])
         b = first.bands
-        keff = (b.stiffness(V, kf, cf) + col([c["a0"] for c in cs]) * b.M
-                + col([c["a1"] for c in cs]) * b.damping(V, cf))
+        # K + a0 M + a1 C, in place (the stack's temporaries cost more than its arithmetic)
+        keff = b.stiffness(V, kf, cf)
+        keff += np.multiply(col([c["a0"] for c in cs]), b.M)
+        C = b.damping(V, cf)
+        keff += np.multiply(col([c["a1"] for c in cs]), C, out=C)
     else:
         keff = []
         for inst, c in zip(insts, cs):
