@@ -414,11 +414,8 @@ def effective_factors(insts: list[Instance]) -> tuple[np.ndarray, np.ndarray, np
         kf, cf = (col(v) for v in zip(*(_winkler(i) for i in insts)))
         V = col([i.speed for i in insts])
         b = first.bands
-        # K + a0 M + a1 C, in place (the stack's temporaries cost more than its arithmetic)
-        keff = b.stiffness(V, kf, cf)
-        keff += np.multiply(col([c["a0"] for c in cs]), b.M)
-        C = b.damping(V, cf)
-        keff += np.multiply(col([c["a1"] for c in cs]), C, out=C)
+        keff = (b.stiffness(V, kf, cf) + col([c["a0"] for c in cs]) * b.M
+                + col([c["a1"] for c in cs]) * b.damping(V, cf))
     else:
         keff = []
         for inst, c in zip(insts, cs):

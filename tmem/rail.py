@@ -416,23 +416,13 @@ class RailBands:
     Ad: np.ndarray  # its convective part int alpha (rho_A Ny Ny'^T + rho_I Npsi Npsi'^T)
 
     def damping(self, speed, c_f=0.0) -> np.ndarray:
-        """C(V) = -2 V G + c_f W + A; speed and c_f scalars, or arrays (B, 1, 1) for a
-        stack (B, n, 7). Evaluated in place, term by term in this order (a stack's
-        temporaries would cost more than its arithmetic)."""
-        out = np.multiply(-2.0 * np.asarray(speed, dtype=float), self.G)
-        tmp = np.empty_like(out)
-        np.add(out, np.multiply(c_f, self.W, out=tmp), out=out)
-        return np.add(out, self.A, out=out)
+        """C(V); speed and c_f scalars, or arrays (B, 1, 1) for a stack (B, n, 7)."""
+        return -2.0 * speed * self.G + c_f * self.W + self.A
 
     def stiffness(self, speed, k_f=0.0, c_f=0.0) -> np.ndarray:
-        """K(V) = K - V^2 Kc + k_f W - c_f V Wd - V Ad; speed, k_f and c_f scalars, or arrays
-        (B, 1, 1) for a stack (B, n, 7). Evaluated in place, term by term in this order."""
-        v = np.asarray(speed, dtype=float)
-        out = np.subtract(self.K, np.multiply(v * v, self.Kc))
-        tmp = np.empty_like(out)
-        np.add(out, np.multiply(k_f, self.W, out=tmp), out=out)
-        np.subtract(out, np.multiply(c_f * v, self.Wd, out=tmp), out=out)
-        return np.subtract(out, np.multiply(v, self.Ad, out=tmp), out=out)
+        """K(V); speed, k_f and c_f scalars, or arrays (B, 1, 1) for a stack (B, n, 7)."""
+        return (self.K - speed * speed * self.Kc + k_f * self.W - c_f * speed * self.Wd
+                - speed * self.Ad)
 
 
 def rail_bands(rail: Rail, mesh: RailMesh) -> RailBands:
@@ -509,50 +499,42 @@ def band_lu(band: np.ndarray) -> np.ndarray:
     multipliers L[p, p-3..p-1], ``lu[p, 3]`` is 1 / U[p, p], ``lu[p, 4:7]`` are U[p, p+1..p+3].
     Without pivoting is safe here: the Newmark effective matrix is a positive definite symmetric
     part (K + a0 M, dominated by a0 M) plus a skew gyroscopic part.
-
-    The batch runs along the last axis inside (rows first: each step works on contiguous
-    vectors), and a pivot's 3 x 3 update of the rows below is one operation; every entry
-    gets the same operations in the same order as row by row.
     """
-    band = np.asarray(band, dtype=float)
-    n = band.shape[-2]
+    a = np.array(band, dtype=float, copy=True)
+    n = a.shape[-2]
     hb = HALF_BAND
-    a = np.array(np.moveaxis(band, (-2, -1), (0, 1)), order="C")  # (n, 7, ...), a copy
-    i3 = np.arange(1, hb + 1)
-    rows = i3[:, None]  # p - k = i
-    cols = hb + i3[None, :] - i3[:, None]  # A[k + i, k + j] at band index hb + j - i
     for k in range(n):
-        inv = 1.0 / a[k, hb]
-        if k + hb < n:
-            # element A[k + i, k] is at band index hb - i
-            lik = a[k + i3, hb - i3] * inv
-            a[k + i3, hb - i3] = lik
-            a[k + rows, cols] -= lik[:, None] * a[k, hb + 1 :][None, :]
-        else:  # the last rows: the band is cut off
-            for i in range(1, n - k):
-                p = k + i
-                lik = a[p, hb - i] * inv
-                a[p, hb - i] = lik
-                for j in range(1, n - k):
-                    a[p, hb + j - i] -= lik * a[k, hb + j]
-        a[k, hb] = inv
-    return np.ascontiguousarray(np.moveaxis(a, (0, 1), (-2, -1)))
+        piv = a[..., k, hb]
+        inv = 1.0 / piv
+        for i in range(1, hb + 1):
+            p = k + i
+            if p >= n:
+                break
+            # element A[p, k] is at band index hb + k - p = hb - i
+            lik = a[..., p, hb - i] * inv
+            a[..., p, hb - i] = lik
+            for j in range(1, hb + 1):
+                q = k + j
+                if q >= n:
+                    break
+                # A[p, q] -= l_pk * U[k, q]; U[k, q] at a[k, hb + j]; A[p, q] at a[p, hb + q - p]
+                a[..., p, hb + q - p] -= lik * a[..., k, hb + j]
+        a[..., k, hb] = inv
+    return a
 
 
 def band_solve(lu: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Solve with the factors of ``band_lu``; lu (..., n, 7), rhs (..., n). The rows run
-    along the first axis inside (each step works on contiguous vectors)."""
+    """Solve with the factors of ``band_lu``; lu (..., n, 7), rhs (..., n)."""
     n = lu.shape[-2]
     hb = HALF_BAND
-    L = np.moveaxis(np.asarray(lu, dtype=float), (-2, -1), (0, 1))  # (n, 7, ...)
-    y = np.ascontiguousarray(np.moveaxis(np.array(rhs, dtype=float), -1, 0))  # (n, ...)
+    y = np.array(rhs, dtype=float, copy=True)
     for p in range(n):
         for i in range(1, hb + 1):
             if p - i >= 0:
-                y[p] -= L[p, hb - i] * y[p - i]
+                y[..., p] -= lu[..., p, hb - i] * y[..., p - i]
     for p in range(n - 1, -1, -1):
         for j in range(1, hb + 1):
             if p + j < n:
-                y[p] -= L[p, hb + j] * y[p + j]
-        y[p] *= L[p, hb]
-    return np.ascontiguousarray(np.moveaxis(y, 0, -1))
+                y[..., p] -= lu[..., p, hb + j] * y[..., p + j]
+        y[..., p] *= lu[..., p, hb]
+    return y
