@@ -165,3 +165,22 @@ def test_absorbing_layers_are_graded_mass_proportional_damping():
     assert alpha[mesh.n_layer] == alpha[-1 - mesh.n_layer] == 0.0
     assert np.all(np.diff(alpha[: mesh.n_layer + 1]) < 0)
     assert rl.make_mesh(0.2, np.zeros(1), 5.0, 5.0).n_layer == 0  # no layer unless asked
+
+
+def test_compiled_band_factors_are_the_numpy_ones():
+    """The batch's compiled factorisation (tmem.engine.kernels.band_lu_stack) gives the
+    factors of rail.band_lu bitwise, and its solve (band_solve_stack) rail.band_solve's
+    solution to an ulp, on a stack of Newmark matrices at different speeds."""
+    from tmem.engine.kernels import band_lu_stack, band_solve_stack
+
+    mesh = rl.make_mesh(0.25, np.array([0.0, 2.5, 18.0, 20.5]), 3, 3)
+    b = rl.rail_bands(RAIL, mesh)
+    dt = 4e-5
+    V = np.array([60.0, 80.0, 97.0])[:, None, None]
+    keff = rl.apply_fixed(b.stiffness(V) + b.M / (0.25 * dt**2) + 2 / dt * b.damping(V),
+                          mesh.fixed_dofs)
+    lu = band_lu_stack(keff)
+    np.testing.assert_array_equal(lu, rl.band_lu(keff))
+    rhs = np.random.default_rng(3).normal(size=(3, 2, mesh.n_dof))
+    np.testing.assert_allclose(band_solve_stack(lu, rhs), rl.band_solve(lu[:, None], rhs),
+                               rtol=1e-13, atol=0.0)

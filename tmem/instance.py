@@ -423,11 +423,13 @@ def effective_factors(insts: list[Instance]) -> tuple[np.ndarray, np.ndarray, np
             keff.append(K + c["a0"] * inst.bands.M + c["a1"] * C)
         keff = np.stack(keff)
     keff = rl.apply_fixed(keff, first.mesh.fixed_dofs)
-    lu = rl.band_lu(keff)
+    from .engine.kernels import band_lu_stack, band_solve_stack  # rl.band_lu, compiled
+
+    lu = band_lu_stack(keff)
     nw = first.vehicle.n_wheels
     e = np.zeros((nw, first.mesh.n_dof))
     e[np.arange(nw), first.wheel_dofs] = 1.0
-    Z = rl.band_solve(lu[:, None], np.broadcast_to(e, (len(insts),) + e.shape))
+    Z = band_solve_stack(lu, np.broadcast_to(e, (len(insts),) + e.shape))
     S = np.swapaxes(Z[:, :, first.wheel_dofs], 1, 2).copy()
     for k, (inst, c) in enumerate(zip(insts, cs)):
         if not inst.vehicle.prescribed:

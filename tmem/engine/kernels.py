@@ -201,6 +201,71 @@ def probe_profile(x: np.ndarray, x0: float, dx: float, z: np.ndarray) -> np.ndar
     return out
 
 
+@ti.kernel
+def _band_lu(a: ti.types.ndarray(dtype=ti.f64, ndim=3)):
+    """tmem.rail.band_lu of a stack a (B, n, 7) in place, an instance per task: the same
+    operations in the same order, so the same factors."""
+    n = a.shape[1]
+    for b in range(a.shape[0]):
+        for k in range(n):
+            inv = 1.0 / a[b, k, HB]
+            for i in ti.static(range(1, HB + 1)):
+                if k + i < n:
+                    lik = a[b, k + i, HB - i] * inv
+                    a[b, k + i, HB - i] = lik
+                    for j in ti.static(range(1, HB + 1)):
+                        if k + j < n:
+                            a[b, k + i, HB + j - i] -= lik * a[b, k, HB + j]
+            a[b, k, HB] = inv
+
+
+@ti.kernel
+def _band_solve(lu: ti.types.ndarray(dtype=ti.f64, ndim=3),
+                y: ti.types.ndarray(dtype=ti.f64, ndim=3)):
+    """tmem.rail.band_solve of the right-hand sides y (B, m, n) in place with the factors
+    lu (B, n, 7), a right-hand side per task: the same operations (fast math may take a
+    row's three products in another order: within an ulp of rail.band_solve)."""
+    n = lu.shape[1]
+    for b, r in ti.ndrange(y.shape[0], y.shape[1]):
+        # the last three results ride in registers (w[0] the row just done)
+        w = ti.Vector([0.0, 0.0, 0.0])
+        for p in range(n):
+            acc = y[b, r, p]
+            for i in ti.static(range(1, HB + 1)):
+                if p - i >= 0:
+                    acc -= lu[b, p, HB - i] * w[i - 1]
+            y[b, r, p] = acc
+            w = ti.Vector([acc, w[0], w[1]])
+        w = ti.Vector([0.0, 0.0, 0.0])
+        for pp in range(n):
+            p = n - 1 - pp
+            acc = y[b, r, p]
+            for j in ti.static(range(1, HB + 1)):
+                if p + j < n:
+                    acc -= lu[b, p, HB + j] * w[j - 1]
+            acc *= lu[b, p, HB]
+            y[b, r, p] = acc
+            w = ti.Vector([acc, w[0], w[1]])
+
+
+def band_lu_stack(band: np.ndarray) -> np.ndarray:
+    """tmem.rail.band_lu of a stack (B, n, 7), bitwise the same, compiled: a batch's
+    factorisation is part of its setup."""
+    init()
+    a = np.array(band, dtype=np.float64, order="C")
+    _band_lu(a)
+    return a
+
+
+def band_solve_stack(lu: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """tmem.rail.band_solve with the factors of a stack, lu (B, n, 7), of right-hand sides
+    (B, m, n), compiled (within an ulp of it)."""
+    init()
+    y = np.array(rhs, dtype=np.float64, order="C")
+    _band_solve(np.ascontiguousarray(lu, dtype=np.float64), y)
+    return y
+
+
 def probe_laws(x: np.ndarray) -> np.ndarray:
     """The kernels' law twins at the rows of ``x`` (see ``_probe_laws``), shape (n, 6)."""
     init()
