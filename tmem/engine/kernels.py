@@ -720,18 +720,16 @@ class BatchEngine:
         windows (empty: LO > HI)."""
         lo = ti.Vector([0] * LANES)
         hi = ti.Vector([0] * LANES)
-        run = ti.Vector([0] * LANES)
+        run = self.group_running(g)
         LO = 1 << 30
         HI = -(1 << 30)
         for l in ti.static(range(LANES)):
             b = g * LANES + l
             lo[l] = self.wlo[b]
             hi[l] = self.whi[b]
-            if self.ipar[b, IIDX["diverged"]] == 0:
-                run[l] = 1
-                if lo[l] <= hi[l]:
-                    LO = ti.min(LO, lo[l])
-                    HI = ti.max(HI, hi[l])
+            if run[l] != 0 and lo[l] <= hi[l]:
+                LO = ti.min(LO, lo[l])
+                HI = ti.max(HI, hi[l])
         return lo, hi, run, LO, HI
 
     @ti.func
