@@ -86,3 +86,49 @@ def test_frames_hold_the_same_numbers_as_the_series(case1):
     assert np.all((x_rel[used] > f.node_r[0]) & (x_rel[used] < f.node_r[-1]))
     for row_index, row_used in zip(f.sleeper_index, used):
         assert np.all(np.diff(row_index[row_used]) == 1)
+
+
+def _window_maxima(result, offsets, lo, hi):
+    """(largest force at a step inside [lo, hi], largest force of the piecewise-linear force
+    histories over [lo, hi]) over the wheels [N]."""
+    inside = edges = -np.inf
+    for j, off in enumerate(offsets):
+        x, F = result.position - off, result.contact_force[:, j]
+        m = (x >= lo) & (x <= hi)
+        inside = max(inside, F[m].max(initial=-np.inf))
+        for e in (lo, hi):
+            k = int(np.searchsorted(x, e))  # x[k - 1] < e <= x[k]
+            if 0 < k < len(x):
+                edges = max(edges, F[k - 1] + (F[k] - F[k - 1]) * (e - x[k - 1]) / (x[k] - x[k - 1]))
+    return inside, max(inside, edges)
+
+
+def test_largest_force_near_the_voids_includes_the_window_edges(case1, monkeypatch):
+    """The largest contact force near the voids is that of the wheels' force histories,
+    linear between the steps, over the window (tmem.instance.void_window) edges included.
+    A window that ends while the force still rises: the force at its edge, not at the last
+    step before it (low by up to a step's rise of the force, a first-order error in dt)."""
+    import tmem.instance as instance
+
+    sc, res = case1
+    offsets = vehicle_system(sc.vehicle).wheel_offsets
+    lo, hi = bundled = instance.void_window(sc)
+    # where the largest force in the window is: end the window a third of a step before it
+    j, k = max(((j, int(np.argmax(np.where((res.position - o >= lo) & (res.position - o <= hi),
+                                             res.contact_force[:, j], -np.inf))))
+                for j, o in enumerate(offsets)), key=lambda jk: res.contact_force[jk[1], jk[0]])
+    F = res.contact_force[:, j]
+    assert F[k - 1] < F[k]  # rising into it
+    x_end = res.position[k] - offsets[j] - (res.position[k] - res.position[k - 1]) / 3.0
+    last_void = max(v.sleeper for v in sc.voids) * sc.track.sleeper_spacing
+    monkeypatch.setattr(instance, "WINDOW_AFTER", (x_end - last_void) / sc.track.sleeper_spacing)
+    lo, hi = instance.void_window(sc)
+    assert hi == pytest.approx(x_end)
+    again = run(sc)
+    np.testing.assert_array_equal(again.contact_force, res.contact_force)
+    inside, expected = _window_maxima(again, offsets, lo, hi)
+    assert expected > inside  # the edge sets it
+    assert again.max_contact_force_near_voids == pytest.approx(expected, rel=1e-12)
+    # and the bundled window: the same definition
+    _, expected = _window_maxima(res, offsets, *bundled)
+    assert res.max_contact_force_near_voids == pytest.approx(expected, rel=1e-12)

@@ -62,7 +62,8 @@ class RunResult:
     max_rail_deflection : float [m], under any wheel during the passage
     max_void_sleeper_displacement : float [m] (NaN without voids)
     max_contact_force_near_voids : float [N], the largest contact force of any wheel while
-        it is near the voids (tmem.instance.void_window; NaN without a window)
+        it is near the voids (tmem.instance.void_window; NaN without a window), the force
+        linear between the steps: the window's edges included
     diverged : bool, the solution blew up (NaN or runaway); statistics are then meaningless
     diverged_reason : str or None, what left its bound at which step (tmem.stability)
     final_rail_deflection : ndarray, shape (n_dof,) [m] or None, the rail DOFs (node-ordered

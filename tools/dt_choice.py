@@ -8,12 +8,14 @@ scheme converges at first order in dt (tests/test_convergence.py), so the dt -> 
 statistic P is estimated as 2 P(dt_f / 2) - P(dt_f) (Richardson). Printed per dt: the largest
 and the mean relative error over the samples, and whether the largest is within ``--tol``;
 then the largest dt that is. The run-in can be checked the same way (``--run-in``: the error
-of the peak against the bundled run-in, at the bundled dt).
+of the peak against the bundled run-in, at the bundled dt), and so can the element length
+(``--element``: the error against the smallest element given, at dt_f).
 
     python tools/dt_choice.py                                   # default Monte Carlo
     python tools/dt_choice.py scenarios/montecarlo_default.toml --samples 32 \\
         --dt 8e-5 6.67e-5 5e-5 4e-5 --fine 1e-5
     python tools/dt_choice.py scenarios/montecarlo_default.toml --run-in 6 9 12 15
+    python tools/dt_choice.py --samples 16 --element 0.05 0.1 0.125 0.25 0.5 --fine 5e-6
 """
 
 from __future__ import annotations
@@ -61,6 +63,9 @@ def main() -> None:
     ap.add_argument("--tol", type=float, default=1e-3)
     ap.add_argument("--run-in", type=float, nargs="*", default=None, metavar="M",
                     help="instead: the peak's change with the run-in [m] at the bundled dt")
+    ap.add_argument("--element", type=float, nargs="*", default=None, metavar="M",
+                    help="instead: the peak's change with the element length [m] at dt_f, "
+                         "against the smallest given")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = ap.parse_args()
     scs = samples(args.scenario, args.samples, args.set)
@@ -77,6 +82,21 @@ def main() -> None:
             err = np.abs(p / ref - 1)
             print(f"{L:>10g} {100 * np.nanmax(err[:, 0]):>8.4f}% {100 * np.nanmean(err[:, 0]):>8.4f}% "
                   f"{100 * np.nanmax(err[:, 1]):>14.4f}%")
+        print(f"({time.perf_counter() - t0:.0f} s)")
+        return
+    if args.element is not None:
+        hs = sorted(args.element)
+        ref = peaks(with_numerics(scs, dt=args.fine, element_length=hs[0]))
+        print(f"{args.samples} samples of {args.scenario}, dt {args.fine:g} s; reference "
+              f"element {hs[0]:g} m")
+        print(f"{'element [m]':>11} {'max err':>9} {'mean err':>9} {'signed mean':>12} "
+              f"{'near voids max':>15}")
+        for h in hs[1:]:
+            p = peaks(with_numerics(scs, dt=args.fine, element_length=h))
+            err = p / ref - 1
+            print(f"{h:>11g} {100 * np.nanmax(np.abs(err[:, 0])):>8.4f}% "
+                  f"{100 * np.nanmean(np.abs(err[:, 0])):>8.4f}% {100 * np.nanmean(err[:, 0]):>+11.4f}% "
+                  f"{100 * np.nanmax(np.abs(err[:, 1])):>14.4f}%")
         print(f"({time.perf_counter() - t0:.0f} s)")
         return
     fine = peaks(with_numerics(scs, dt=args.fine))

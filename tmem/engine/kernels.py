@@ -373,6 +373,7 @@ class BatchEngine:
         self.dmax = ti.field(f64, shape=Bp)
         self.vmax = ti.field(f64, shape=Bp)
         self.fwin = ti.field(f64, shape=Bp)  # largest contact force near the voids
+        self.Fold = ti.field(f64, shape=(Bp, nw))  # the previous step's contact forces
         # divergence bounds: lim [force N, track m]; xlim per vehicle DOF [m or rad]; the
         # step and the value that tripped the bound first
         self.lim = ti.field(f64, shape=(Bp, len(LIMITS)))
@@ -471,6 +472,7 @@ class BatchEngine:
                 self.ipar[b, k] = ipar[b, k]
             for j in range(self.nw):
                 self.F[b, j] = F[b, j]
+                self.Fold[b, j] = F[b, j]
                 self.zw[b, j] = 0.0
                 self.fmax[b, j] = -ti.math.inf
                 self.fmin[b, j] = ti.math.inf
@@ -1060,12 +1062,23 @@ class BatchEngine:
             nv = self.ipar[b, IIDX["nvoid"]]
             win_lo = self.par[b, PIDX["win_lo"]]
             win_hi = self.par[b, PIDX["win_hi"]]
+            s0 = self.s_at(b, n)
             for j in range(nw):
                 Fj = self.F[b, j]
                 dj = self.u[g, self.wdof[j] + HB][l] + yr_far
                 xw = s1 - self.woff[j]
                 if xw >= win_lo and xw <= win_hi:
                     self.fwin[b] = ti.max(self.fwin[b], Fj)
+                # an edge of the window passed in this step: the force there, linear between
+                # the steps (else the largest force near the voids misses up to a step's rise
+                # of the force at the edge: a first-order error in dt)
+                xp = s0 - self.woff[j]
+                if n >= rec_start:
+                    for e in ti.static(range(2)):
+                        edge = win_lo if e == 0 else win_hi
+                        if xp < edge and edge <= xw:
+                            Fe = self.Fold[b, j] + (Fj - self.Fold[b, j]) * (edge - xp) / (xw - xp)
+                            self.fwin[b] = ti.max(self.fwin[b], Fe)
                 self.fmax[b, j] = ti.max(self.fmax[b, j], Fj)
                 self.fmin[b, j] = ti.min(self.fmin[b, j], Fj)
                 self.dmax[b] = ti.max(self.dmax[b], dj)
@@ -1107,6 +1120,8 @@ class BatchEngine:
                         for k in range(self.ns):
                             self.fr_ys[b, fr, k] = self.ys[g, k][l]
                             self.fr_yb[b, fr, k] = self.yb[g, k][l]
+        for j in range(nw):
+            self.Fold[b, j] = self.F[b, j]
 
     # ------------------------------------------------------------------ one step of a group
     @ti.func
