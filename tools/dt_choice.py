@@ -9,13 +9,16 @@ statistic P is estimated as 2 P(dt_f / 2) - P(dt_f) (Richardson). Printed per dt
 and the mean relative error over the samples, and whether the largest is within ``--tol``;
 then the largest dt that is. The run-in can be checked the same way (``--run-in``: the error
 of the peak against the bundled run-in, at the bundled dt), and so can the element length
-(``--element``: the error against the smallest element given, at dt_f).
+(``--element``: the error against the smallest element given, at dt_f). ``--converged DT H``
+compares the bundled numerics with a fine step DT and element H on the samples: each
+sample's error and that of the ensemble's quantiles (what a Monte Carlo reports).
 
     python tools/dt_choice.py                                   # default Monte Carlo
     python tools/dt_choice.py scenarios/montecarlo_default.toml --samples 32 \\
         --dt 8e-5 6.67e-5 5e-5 4e-5 --fine 1e-5
     python tools/dt_choice.py scenarios/montecarlo_default.toml --run-in 6 9 12 15
     python tools/dt_choice.py --samples 16 --element 0.05 0.1 0.125 0.25 0.5 --fine 5e-6
+    python tools/dt_choice.py --samples 128 --converged 1e-5 0.05
 """
 
 from __future__ import annotations
@@ -66,6 +69,8 @@ def main() -> None:
     ap.add_argument("--element", type=float, nargs="*", default=None, metavar="M",
                     help="instead: the peak's change with the element length [m] at dt_f, "
                          "against the smallest given")
+    ap.add_argument("--converged", type=float, nargs=2, default=None, metavar=("DT", "H"),
+                    help="instead: the bundled numerics against step DT [s] and element H [m]")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = ap.parse_args()
     scs = samples(args.scenario, args.samples, args.set)
@@ -82,6 +87,24 @@ def main() -> None:
             err = np.abs(p / ref - 1)
             print(f"{L:>10g} {100 * np.nanmax(err[:, 0]):>8.4f}% {100 * np.nanmean(err[:, 0]):>8.4f}% "
                   f"{100 * np.nanmax(err[:, 1]):>14.4f}%")
+        print(f"({time.perf_counter() - t0:.0f} s)")
+        return
+    if args.converged is not None:
+        dt, h = args.converged
+        bundled, ref = peaks(scs), peaks(with_numerics(scs, dt=dt, element_length=h))
+        num = scs[0].numerics
+        print(f"{args.samples} samples of {args.scenario}: bundled numerics (dt {num.dt:g} s, "
+              f"element {num.element_length:g} m) against dt {dt:g} s, element {h:g} m")
+        for c, name in ((0, "largest force"), (1, "near the voids")):
+            ok = np.isfinite(bundled[:, c]) & np.isfinite(ref[:, c])
+            a, b = bundled[ok, c], ref[ok, c]
+            err = a / b - 1
+            print(f"{name}: per sample mean {100 * err.mean():+.3f}%, largest "
+                  f"{100 * np.abs(err).max():.3f}%, P5 / P95 {100 * np.percentile(err, 5):+.3f}% / "
+                  f"{100 * np.percentile(err, 95):+.3f}%")
+            for q in (50, 95, 99):
+                pa, pb = np.percentile(a, q), np.percentile(b, q)
+                print(f"   P{q}: {pa / 1e3:.3f} kN against {pb / 1e3:.3f} kN, {100 * (pa / pb - 1):+.3f}%")
         print(f"({time.perf_counter() - t0:.0f} s)")
         return
     if args.element is not None:
