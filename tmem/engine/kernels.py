@@ -1073,7 +1073,7 @@ class BatchEngine:
                 # the steps (else the largest force near the voids misses up to a step's rise
                 # of the force at the edge: a first-order error in dt)
                 xp = s0 - self.woff[j]
-                if n >= rec_start:
+                if n >= rec_start and win_lo <= win_hi:  # no window: win_lo > win_hi
                     for e in ti.static(range(2)):
                         edge = win_lo if e == 0 else win_hi
                         if xp < edge and edge <= xw:
