@@ -1072,10 +1072,9 @@ class BatchEngine:
                 # an edge of the window passed in this step: the force there, linear between
                 # the steps (else the largest force near the voids misses up to a step's rise
                 # of the force at the edge: a first-order error in dt)
-                xp = s0 - self.woff[j]
                 if n >= rec_start and win_lo <= win_hi:  # no window: win_lo > win_hi
-                    for e in ti.static(range(2)):
-                        edge = win_lo if e == 0 else win_hi
+                    xp = s0 - self.woff[j]
+                    for edge in ti.static((win_lo, win_hi)):
                         if xp < edge and edge <= xw:
                             Fe = self.Fold[b, j] + (Fj - self.Fold[b, j]) * (edge - xp) / (xw - xp)
                             self.fwin[b] = ti.max(self.fwin[b], Fe)
