@@ -113,13 +113,19 @@ def test_largest_force_near_the_voids_includes_the_window_edges(case1, monkeypat
     sc, res = case1
     offsets = vehicle_system(sc.vehicle).wheel_offsets
     lo, hi = bundled = instance.void_window(sc)
-    # where the largest force in the window is: end the window a third of a step before it
-    j, k = max(((j, int(np.argmax(np.where((res.position - o >= lo) & (res.position - o <= hi),
-                                             res.contact_force[:, j], -np.inf))))
-                for j, o in enumerate(offsets)), key=lambda jk: res.contact_force[jk[1], jk[0]])
+    # where a wheel's largest force in the window is (the largest first): end the window a
+    # third of a step before it, where that wheel's force at the edge is above every force
+    # left inside the window
+    peaks = sorted(((j, int(np.argmax(np.where((res.position - o >= lo) & (res.position - o <= hi),
+                                                res.contact_force[:, j], -np.inf))))
+                    for j, o in enumerate(offsets)), key=lambda jk: -res.contact_force[jk[1], jk[0]])
+    for j, k in peaks:
+        x_end = res.position[k] - offsets[j] - (res.position[k] - res.position[k - 1]) / 3.0
+        inside, expected = _window_maxima(res, offsets, lo, x_end)
+        if expected > inside:
+            break
     F = res.contact_force[:, j]
     assert F[k - 1] < F[k]  # rising into it
-    x_end = res.position[k] - offsets[j] - (res.position[k] - res.position[k - 1]) / 3.0
     last_void = max(v.sleeper for v in sc.voids) * sc.track.sleeper_spacing
     monkeypatch.setattr(instance, "WINDOW_AFTER", (x_end - last_void) / sc.track.sleeper_spacing)
     lo, hi = instance.void_window(sc)

@@ -91,16 +91,21 @@ def observed_order(x, err) -> float:
 
 def test_dt_contact_force_series_converges_first_order():
     """Halving dt shrinks the contact-force error over the whole passage (RMS against the
-    finest run) at an observed rate of at least 0.8: measured 1.0 (98, 57, 24, 13 N), first
-    order, not the scheme's formal second order, because the pad damper sees the Timoshenko
-    rail's slope jumps at nodes and under the wheels in mid-step (module docstring; the
-    shear-stiff test below shows rate 2)."""
+    finest run) at an observed rate of at least 0.6: measured 0.71 (100, 63, 34, 24 N), first
+    order, not the scheme's formal second order. Without the pads' in-element inertia it is
+    1.0 (98, 57, 23, 13 N), because the pad damper sees the Timoshenko rail's slope jumps at
+    nodes and under the wheels in mid-step (module docstring; the shear-stiff test below
+    shows rate 2). The inertia adds a first-order part of about 20 N at 1e-5 s (0.025 % of
+    the wheel load): its load is the change of the pads' momentum over a step, from the
+    explicit pad forces. It is not the timing of the momentum's jumps at node crossings: with
+    steps on which every crossing falls, the errors are 151, 93, 46 and 26 N. The peak comes
+    closer with it (0.001 % at 4e-5 s against 0.063 % without; the test below)."""
     ref = simulate(dt_s=DT_REF)
     err = np.array([series_difference_rms(ref, simulate(dt_s=dt)) for dt in DTS])
     rate = observed_order(DTS, err)
     print("\ndt [s] / contact-force RMS error [N]:", dict(zip(DTS, err.round(3))),
           f"observed order {rate:.2f}")
-    assert rate > 0.8, (err, rate)
+    assert rate > 0.6, (err, rate)
     assert np.all(np.diff(err) < 0), err  # every halving helps
     assert err[-1] < 1e-3 * 82.45e3  # at 1e-5 s, below 0.1 % of the static wheel load
 
@@ -108,7 +113,8 @@ def test_dt_contact_force_series_converges_first_order():
 def test_dt_peak_converges_and_default_is_within_half_percent():
     """The peak contact force at dt = 8e-5 ... 1e-5 s is within 0.2 % of the finest run
     (5e-6 s), and from 4e-5 s (the Monte Carlo default) down within 0.1 % (measured errors
-    130, 64, 7, 17 N: 0.12 %, 0.06 %, 0.01 %, 0.02 %); the finest step is closer to it than
+    63, 2, 10, 5 N: 0.057 %, 0.001 %, 0.009 %, 0.004 %; without the pads' in-element inertia
+    0.125 %, 0.063 %, 0.016 %, 0.006 %); the finest step is closer to it than
     the coarsest; and the default dt = 2e-5 s is within 0.5 % of the Richardson extrapolation
     from 1e-5 and 5e-6 s with the measured (first) order. The peak error is not monotone in
     dt at the 0.02 % level, so its own log-log slope is reported but not asserted; the series

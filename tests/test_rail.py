@@ -184,3 +184,35 @@ def test_compiled_band_factors_are_the_numpy_ones():
     rhs = np.random.default_rng(3).normal(size=(3, 2, mesh.n_dof))
     np.testing.assert_allclose(band_solve_stack(lu, rhs), rl.band_solve(lu[:, None], rhs),
                                rtol=1e-13, atol=0.0)
+
+
+@pytest.mark.parametrize("h", [0.25, 0.6])
+def test_in_element_inertia_is_the_local_fields_rate_along_the_track(h):
+    """The moving-field inertia of a pad's in-element deflection (tmem.rail, "Pads moving
+    through the elements"): m1 and n1, which local_inertia_polynomials computes by parts
+    as polynomials, equal the integrals of the local field's rate along the track taken
+    directly, by central differences of the split-element solution shifted with the pad
+    (Delta = d/ds + d/dxi), at points inside the element; the local field is the in-element
+    compliance at the pad; the deflection DOFs' rows are cubics."""
+    coef = rl.local_inertia_polynomials(RAIL, h)
+    phi = 12.0 * RAIL.EI / (RAIL.kappa_GA * h * h)
+    gx, gw = np.polynomial.legendre.leggauss(16)
+    eps = 1e-6
+    for xi in (0.13, 0.5, 0.77):
+        y, _ = rl.local_field(RAIL, h, xi, np.array([xi]))
+        assert y[0] == pytest.approx(rl.in_element_compliance(xi, h, RAIL.EI, RAIL.kappa_GA),
+                                     rel=1e-12)
+        s = np.concatenate([0.5 * xi * (gx + 1.0), xi + 0.5 * (1.0 - xi) * (gx + 1.0)])
+        w = np.concatenate([0.5 * xi * gw, 0.5 * (1.0 - xi) * gw])
+        yp, pp = rl.local_field(RAIL, h, xi + eps, s + eps)
+        ym, pm = rl.local_field(RAIL, h, xi - eps, s - eps)
+        dy, dp = (yp - ym) / (2 * eps), (pp - pm) / (2 * eps)
+        ny, dny, npsi, dnpsi = rl.shape_functions(s, h, phi)
+        m1 = h * (RAIL.rho_A * (w * dy) @ ny + RAIL.rho_I * (w * dp) @ npsi)
+        n1 = h * (RAIL.rho_A * (w * dy) @ dny + RAIL.rho_I * (w * dp) @ dnpsi)
+        got = rl.local_inertia(np.array([xi]), coef)[0]
+        np.testing.assert_allclose(got[:4], m1, rtol=0, atol=1e-6 * np.abs(m1).max())
+        np.testing.assert_allclose(got[4:], n1, rtol=0, atol=1e-6 * np.abs(n1).max())
+        cub = rl.local_inertia(np.array([xi]), rl.local_inertia_deflection(RAIL, h))[0]
+        np.testing.assert_allclose(cub, got[[0, 2, 4, 6]], rtol=0,
+                                   atol=1e-10 * np.abs(got).max())

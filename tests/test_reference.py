@@ -57,6 +57,21 @@ def test_peak_contact_force_matches_reference_at_320kmh(case1_pair):
     assert fast.daf.max() > 1.2
 
 
+def test_both_paths_apply_the_same_in_element_inertia(case1_pair):
+    """The inertia of the pads' in-element deflection (tmem.rail, "Pads moving through the
+    elements") is one model in both paths, not two: what it changes in the contact-force
+    series is the same in the batch and in the reference, to 3 % RMS of the change
+    (measured: 264 N RMS, the two changes 3.8 N apart at dt 2e-5 s and 1.2 N at 1e-5 s, an
+    integrator difference)."""
+    fast, ref = case1_pair
+    fast0, ref0 = _pair(["numerics.dt_s=2e-5", "numerics.in_element_inertia=false"])
+    d_fast = fast.contact_force - fast0.contact_force
+    d_ref = ref.contact_force - ref0.contact_force
+    rms = np.sqrt(np.mean(d_ref ** 2))
+    assert rms > 150.0, rms
+    assert np.sqrt(np.mean((d_fast - d_ref) ** 2)) < 0.03 * rms
+
+
 def test_contact_force_series_match_reference(case1_pair):
     """The whole contact-force history agrees, not only the peak: within 1 % of the static
     wheel load at every recorded step, and the minimum force within 1 %."""

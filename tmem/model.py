@@ -198,6 +198,9 @@ class Numerics:
     newmark_beta: float = 0.25
     absorbing_length: float = 6.0  # [m], each absorbing layer, beyond length_ahead/behind
     absorbing_rate: float = 15000.0  # [1/s], the layers' damping rate at the clamped ends
+    # the inertia of the pads' in-element deflection as they move through the elements
+    # (tmem.rail, "Pads moving through the elements"); off only to measure what it does
+    in_element_inertia: bool = True
 
 
 @dataclass(frozen=True)

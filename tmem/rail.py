@@ -49,6 +49,29 @@ frame's own convective terms (-2 V G, -V^2 Kc) are unchanged. Why this and not t
   moving coordinate would need complex coordinate stretching of the convective terms and
   auxiliary fields for the sleepers: more state per instance for no measured gain.
 
+Pads moving through the elements. A pad inside an element meets the rail at
+w = N u - g P (``in_element_compliance``): the nodal field plus the field of the element
+clamped at both ends under the pad force, l(r) = -P gamma(s; xi) (``local_field``). That
+makes the statics exact, not the dynamics: the kink of l stays with the pad in the track,
+but the element's ends move past it, so l changes at every point of the element as the pad
+slides through, and its material rate, with Delta = d/ds + d/dxi (both s and xi move at
+-V/h), is Dl/Dt = -P' gamma + (V / h) P Delta gamma. The nodal field alone misses that
+motion's inertia, which the Galerkin equations of the element's DOFs take as the load
+-(dp_a/dt + V q_a) with the momentum p_a = (V / h) P m1_a(xi) and q_a = (V / h) P n1_a(xi)
+(``local_inertia_polynomials``: m1 against N, n1 against dN/dr). The engine and the
+reference path apply (a) the change of p over each step, whose jump when a pad crosses a
+node (its momentum passes to the next element's DOFs) is an impulse, plus V q; (b) only the
+deflection DOFs' rows, cubics in xi (``local_inertia_deflection``: the rotation DOFs'
+moments, of degree 8, take the moving-load error below from 0.60 % to 0.57 % only, at four
+times the cost); (c) not the P' gamma part of the rate, smaller by about h over the length
+on which P changes (its explicit difference made the step unstable); and (d) a weight
+1 - x^3 across the absorbing layers (x the depth into the layer, 0 to 1, reached one
+element before the clamped end), so that the sleepers enter and leave the segment without
+momentum. Under a moving load at 320 km/h this takes the error of the rail's deflection between the sleepers on
+0.25 m elements from 2.3 % to 0.6 %, and on the default Monte Carlo's samples the mesh error
+of the peak from 0.38 % to 0.08 % at most (docs/model.md, "Pads moving through the
+elements").
+
 The rail part is implicit (in the Newmark effective matrix), the sleepers' and ballast masses'
 part trapezoidal in their new velocity, so no alpha makes the step unstable. Default 6 m and
 15000 /s: the receptance at the wheel of a lightly damped track is within 2 % of the infinite
@@ -176,6 +199,93 @@ def in_element_compliance_slope(xi, h: float, EI: float, kappa_GA: float):
     strain is constant per element) and dg/dr = +-1/(kappa G A) jumps with it.
     """
     return in_element_compliance_and_slope(xi, h, EI, kappa_GA)[1]
+
+
+def local_field(rail: Rail, h: float, xi: float, s: np.ndarray):
+    """The rail's deflection and rotation at element coordinates ``s`` (array in [0, 1]) of
+    an element of length ``h`` clamped at both ends, under a unit downward force at
+    ``xi`` (0 < xi < 1): the part of the exact static deflection under a pad that the
+    element's nodal shapes miss (its value at the force is ``in_element_compliance``).
+    Exact, by the split at the force into two elements (as there), whose shape functions
+    are exact static solutions."""
+    a, b = xi * h, (1.0 - xi) * h
+    Ka, Kb = element_matrices(rail, a).K, element_matrices(rail, b).K
+    d, th = np.linalg.solve(Ka[2:, 2:] + Kb[:2, :2], [1.0, 0.0])
+    s = np.asarray(s, dtype=float)
+    y, psi = np.zeros_like(s), np.zeros_like(s)
+    c = 12.0 * rail.EI / rail.kappa_GA
+    for part, length, loc, dofs in ((s <= xi, a, s * h / a, (0.0, 0.0, d, th)),
+                                    (s > xi, b, (s * h - a) / b, (d, th, 0.0, 0.0))):
+        if part.any():
+            ny, _, npsi, _ = shape_functions(loc[part], length, c / length ** 2)
+            y[part], psi[part] = ny @ np.array(dofs), npsi @ np.array(dofs)
+    return y, psi
+
+
+LOCAL_INERTIA_DEGREE = 8  # the tables below are polynomials in xi of this degree (exactly)
+
+
+def local_inertia_polynomials(rail: Rail, h: float) -> np.ndarray:
+    """Coefficients (8, LOCAL_INERTIA_DEGREE + 1), power basis in xi (lowest first), of
+    m1_a(xi) (rows 0-3) and n1_a(xi) (rows 4-7), a the element DOF [y1, psi1, y2, psi2]:
+    the moving-field inertia of a pad's in-element deflection (module docstring, "Pads
+    moving through the elements").
+
+    With gamma(s, xi) and psi_gamma the element's clamped field under a unit force at xi
+    (``local_field``) and Delta = d/ds + d/dxi (the derivative along the track, which the
+    kink at s = xi moves with), m1_a = h int (rho_A Ny_a Delta gamma + rho_I Npsi_a Delta
+    psi_gamma) ds and n1_a the same with dNy_a/dr, dNpsi_a/dr. Computed exactly by parts:
+    m1 = A' - h B, n1 = B' - h C with A, B, C the integrals of gamma against N, dN/dr and
+    d2N/dr2 (gamma and psi_gamma vanish at the clamped ends), which are polynomials in xi
+    of degree 8: fitted on 4 degree's worth of Chebyshev points, they are exact to
+    round-off."""
+    phi = 12.0 * rail.EI / (rail.kappa_GA * h * h)
+    deg = LOCAL_INERTIA_DEGREE
+    npts = 2 * deg + 8
+    xis = 0.5 * (1.0 - np.cos((np.arange(npts) + 0.5) * np.pi / npts))
+    gx, gw = np.polynomial.legendre.leggauss(12)
+    c = 1.0 / (1.0 + phi)
+    abc = np.zeros((npts, 3, 4))
+    for k, xi in enumerate(xis):
+        s = np.concatenate([0.5 * xi * (gx + 1.0), xi + 0.5 * (1.0 - xi) * (gx + 1.0)])
+        w = np.concatenate([0.5 * xi * gw, 0.5 * (1.0 - xi) * gw])
+        y, psi = local_field(rail, h, xi, s)
+        ny, dny, npsi, dnpsi = shape_functions(s, h, phi)
+        one = np.ones_like(s)
+        d2ny = (c / h ** 2) * np.stack([12 * s - 6, h * (6 * s - (4 + phi)), 6 - 12 * s,
+                                        h * (6 * s - (2 - phi))], axis=-1)
+        d2npsi = (c / h ** 2) * np.stack([12 / h * one, 6 * one, -12 / h * one, 6 * one], axis=-1)
+        for j, (Ny, Npsi) in enumerate(((ny, npsi), (dny, dnpsi), (d2ny, d2npsi))):
+            abc[k, j] = h * (rail.rho_A * (w * y) @ Ny + rail.rho_I * (w * psi) @ Npsi)
+    P = np.polynomial.Polynomial
+    out = np.zeros((8, deg + 1))
+    for a in range(4):
+        A, B, C = (P.fit(xis, abc[:, j, a], deg, domain=[0, 1], window=[0, 1]) for j in range(3))
+        for row, poly in ((a, A.deriv() - h * B), (4 + a, B.deriv() - h * C)):
+            out[row, : len(poly.coef)] = poly.coef
+    return out
+
+
+def local_inertia_deflection(rail: Rail, h: float) -> np.ndarray:
+    """Coefficients (4, 4), power basis in xi (lowest first), of m1_0, m1_2, n1_0, n1_2: the
+    rows of ``local_inertia_polynomials`` on the element's deflection DOFs, the part the
+    engine and the reference path apply. They are cubics (the higher coefficients vanish
+    to round-off, which this checks); the rotation DOFs' rows are of degree 8 and are left
+    out (module docstring, "Pads moving through the elements")."""
+    full = local_inertia_polynomials(rail, h)[[0, 2, 4, 6]]
+    if np.abs(full[:, 4:]).max() > 1e-9 * np.abs(full).max():
+        raise AssertionError("the deflection rows of the in-element inertia are not cubics")
+    return np.ascontiguousarray(full[:, :4])
+
+
+def local_inertia(xi, coef: np.ndarray) -> np.ndarray:
+    """The polynomials of the rows of ``coef`` (power basis in xi, lowest first) at ``xi``
+    (array): shape (..., rows), by Horner as in the engine."""
+    xi = np.asarray(xi, dtype=float)[..., None]
+    val = np.zeros(xi.shape[:-1] + (coef.shape[0],))
+    for c in coef.T[::-1]:
+        val = val * xi + c
+    return val
 
 
 def deflection_shape(xi: float, h: float, phi: float) -> tuple[np.ndarray, np.ndarray]:
@@ -327,6 +437,26 @@ class RailMesh:
         return absorbing_rate(r, self.r_rear, self.r_front, self.layer_length,
                               self.layer_rate, self.layer_power)
 
+    @property
+    def taper_length(self) -> float:
+        """[m] over which ``local_inertia_weight`` falls from 1 to 0 towards each clamped end,
+        ending one element before it: the absorbing layer less that element, or one element
+        without layers."""
+        return (self.n_layer - 1) * self.h if self.n_layer else self.h
+
+    def local_inertia_weight(self, r):
+        """Weight 1 - x^3 of a pad's in-element field inertia at moving coordinates ``r``
+        [m], x the depth (0 to 1) into the taper (``taper_length``): 1 away from the ends, 0
+        in the element at each clamped end, so that a sleeper enters and leaves the segment
+        without momentum (module docstring, "Pads moving through the elements"). The engine
+        evaluates the same formula."""
+        L = self.taper_length
+        edge = L + self.h  # the taper's inner edge, from each end
+        r = np.asarray(r, dtype=float)
+        depth = np.maximum(np.maximum(self.r_rear + edge - r, r - (self.r_front - edge)), 0.0)
+        x = np.minimum(depth / L, 1.0)
+        return 1.0 - x * x * x
+
 
 def absorbing_rate(r, r_rear: float, r_front: float, length: float, rate: float,
                    power: float):
@@ -414,6 +544,8 @@ class RailBands:
     phi: float
     A: np.ndarray  # absorbing-layer damping int alpha (rho_A Ny Ny^T + rho_I Npsi Npsi^T)
     Ad: np.ndarray  # its convective part int alpha (rho_A Ny Ny'^T + rho_I Npsi Npsi'^T)
+    # the pads' in-element fields moving through the elements: (4, 4), local_inertia_deflection
+    local_inertia: np.ndarray
 
     def damping(self, speed, c_f=0.0) -> np.ndarray:
         """C(V); speed and c_f scalars, or arrays (B, 1, 1) for a stack (B, n, 7)."""
@@ -443,6 +575,7 @@ def rail_bands(rail: Rail, mesh: RailMesh) -> RailBands:
         phi=em.phi,
         A=A,
         Ad=Ad,
+        local_inertia=local_inertia_deflection(rail, mesh.h),
     )
 
 

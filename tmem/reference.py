@@ -73,6 +73,13 @@ class _Reference:
             self.f0[v0:] += veh.gravity
         self.wdofs = inst.wheel_dofs
         self.ballasted = tr.kind == "ballasted"
+        # the pads' in-element fields moving through the elements (tmem.rail, "Pads moving
+        # through the elements"): their momentum on the rail's DOFs at the last step, and
+        # 1 / dt (0 on the first step, which starts from its own)
+        self.li = 1.0 if sc.numerics.in_element_inertia else 0.0
+        self.pt_old = np.zeros(N)
+        self.pt_new = np.zeros(N)
+        self.idt = 0.0
 
     def _slot(self, i) -> int:
         return int(slot_of(i, self.ns))
@@ -129,6 +136,8 @@ class _Reference:
             ak = c["a0"] * (xk - xn) - c["a2"] * vn - c["a3"] * an
             vk = vn + c["a6"] * an + c["a7"] * ak
             F, _ = self.contact(xk, s1)
+            # the momentum at the last Newton iterate (within the tolerance of the converged)
+            self.pt_old, self.idt = self.pt_new.copy(), 1.0 / inst.dt
             x, v, a = xk, vk, ak
             if not ok and not np.all(np.isfinite(x)):
                 diverged = True
@@ -201,7 +210,19 @@ class _Reference:
             # pad (Eq. 1a/1c, tmem.laws.pad_force) at the rail point w = N u - g P
             P = laws.pad_force((ny * x[d]).sum(1) + yr_far, (ny * v[d]).sum(1),
                                (dny * x[d]).sum(1), x[js], v[js], tr.k1, tr.c1, V, g, dg)
-            np.add.at(res, d, ny * P[:, None])
+            # the inertia of each pad's in-element field (tmem.rail, "Pads moving through the
+            # elements"): momentum -q m1 on the element's DOFs, load -q (m1 / dt + V n1) with
+            # q = w (V / h) P; the step's load is the change of the momentum over the step
+            mn = rl.local_inertia(xi, inst.bands.local_inertia)  # m1_0, m1_2, n1_0, n1_2
+            m1, n1 = np.zeros((len(idx), 4)), np.zeros((len(idx), 4))
+            m1[:, 0], m1[:, 2], n1[:, 0], n1[:, 2] = mn.T
+            wq = (self.li * V / inst.mesh.h) * inst.mesh.local_inertia_weight(
+                idx * tr.sleeper_spacing - s1)
+            kap = ny + wq[:, None] * (self.idt * m1 + V * n1)  # d(load on d) / dP, negated
+            self.pt_new = np.zeros(N)
+            np.add.at(self.pt_new, d, -(wq * P)[:, None] * m1)
+            res += self.idt * self.pt_old
+            np.add.at(res, d, kap * P[:, None])
             res[js] -= P
             dP_du = soft[:, None] * (tr.k1 * ny + tr.c1 * (a1 * ny - V * dny))
             dP_ds = -soft * (tr.k1 + tr.c1 * a1)
@@ -209,7 +230,7 @@ class _Reference:
                 js[:, None], d.shape), js]
             cols += [np.broadcast_to(d[:, None, :], (len(idx), 4, 4)), np.broadcast_to(
                 js[:, None], d.shape), d, js]
-            vals += [ny[:, :, None] * dP_du[:, None, :], ny * dP_ds[:, None], -dP_du, -dP_ds]
+            vals += [kap[:, :, None] * dP_du[:, None, :], kap * dP_ds[:, None], -dP_du, -dP_ds]
             # support under each sleeper
             phi, gap, tl = inst.supports(idx)
             f, engaged = laws.support_force(x[js] - x[jb], v[js] - v[jb], tr.k2, tr.c2, phi,

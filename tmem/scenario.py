@@ -140,6 +140,10 @@ _NUMERICS_FIELDS = {
     # track's from 100 Hz to 5 kHz (docs/absorbing_ends.md). 0 for either turns them off.
     "absorbing_length_m": ("absorbing_length", 6.0),
     "absorbing_rate_per_s": ("absorbing_rate", 15000.0),
+    # the inertia of each pad's in-element deflection moving through the elements (tmem.rail,
+    # "Pads moving through the elements"; docs/model.md, "Point forces inside elements"):
+    # false only to measure what it does
+    "in_element_inertia": ("in_element_inertia", True),
 }
 
 # tables of a scenario file that another command reads (it removes them before validation)
@@ -455,6 +459,8 @@ def _read_numerics(table: _Table) -> tuple[Numerics, dict]:
             fields[field_name] = table.number(name, default, any_value)
         elif name in ("absorbing_length_m", "absorbing_rate_per_s"):
             fields[field_name] = table.number(name, default, non_negative)
+        elif name == "in_element_inertia":
+            fields[field_name] = table.boolean(name, default)
         else:
             fields[field_name] = table.number(name, default)
     return Numerics(**fields), dict(table.resolved)

@@ -39,6 +39,10 @@ _NOTES = {
                          'or "table" with file, wavelength_min_m, wavelength_max_m, seed, scale; '
                          'optional [irregularity.roughness]) or "profile" (a measured x_m,z_m '
                          'CSV: file, scale); docs/irregularity.md',
+    "numerics.in_element_inertia": "true: the inertia of each pad's deflection inside its "
+                                   "element as the pads move through the mesh "
+                                   '(docs/model.md, "Pads moving through the elements"); '
+                                   "false only to measure what it does",
     "voids": "one [[voids]] table per hanging sleeper: sleeper index (x = index * spacing), "
              "loss of support 0..1, gap_m before the sleeper meets its ballast",
 }

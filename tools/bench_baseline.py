@@ -200,9 +200,24 @@ class _Baseline:
         n = self.n
         idx12 = np.concatenate([dof, dof + n, dof + 2 * n], axis=-1)  # into [u; v; a]
         fixed = (dof < 2) | (dof >= n - 2)  # clamped DOFs: no load
+        # the pads' in-element field inertia (tmem.rail, "Pads moving through the elements"):
+        # momentum mu P on the deflection DOFs, load kap P = (N - mu / dt + w (V / h) V n1) P
+        # (1 / dt = 0 on the first step) less the last step's momentum / dt
+        r = iLs - s1[:, None]
+        depth = np.maximum(np.maximum(r_rear + p["li_edge"] - r, r - (r_front - p["li_edge"])), 0.0)
+        x = np.minimum(depth / p["li_len"], 1.0)
+        wq = p["li"] * (1.0 - x * x * x) * V * p["inv_h"]
+        mn = rl.local_inertia(xi, self.inst.bands.local_inertia)  # m1_0, m1_2, n1_0, n1_2
+        idt = np.where(np.arange(n0, n1) > 0, 1.0 / dt, 0.0)[:, None]
+        mu = np.zeros_like(N)
+        mu[..., 0], mu[..., 2] = -wq * mn[..., 0], -wq * mn[..., 1]
+        kap = N.copy()
+        kap[..., 0] += wq * (idt * mn[..., 0] + V * mn[..., 2])
+        kap[..., 2] += wq * (idt * mn[..., 1] + V * mn[..., 3])
         out = dict(s1=s1.tolist(), lo=lo.tolist(), m=m.tolist(),
                    wrow=np.ascontiguousarray(wrow), idx12=idx12.reshape(K, -1),
-                   idx4=dof.reshape(K, -1), nsc=np.where(fixed, 0.0, N),
+                   idx4=dof.reshape(K, -1), nsc=np.where(fixed, 0.0, kap),
+                   mom=np.where(fixed, 0.0, mu), idt=idt[:, 0].tolist(),
                    den=1.0 + k1 * g - c1 * V * dg)
         if self.layer:
             alpha = _layer_rate(iLs - s1[:, None], r_rear, r_front, p["lay_len"],
@@ -295,12 +310,13 @@ class _Baseline:
         fmin = [math.inf] * nw
         newton = sweeps = solves = 0
         kb = GEOMETRY_BLOCK
+        mom = np.zeros(n)  # the pads' in-element momentum on the rail's DOFs, last step
         for step in range(steps):
             k = step % kb
             if k == 0:
                 geo = self.geometry(step, min(step + kb, steps))
-                g_w, g_i12, g_i4, g_nsc, g_den = (geo[t] for t in
-                                                  ("wrow", "idx12", "idx4", "nsc", "den"))
+                g_w, g_i12, g_i4, g_nsc, g_den, g_mom, g_idt = (geo[t] for t in (
+                    "wrow", "idx12", "idx4", "nsc", "den", "mom", "idt"))
                 g_s1, g_lo, g_m = geo["s1"], geo["lo"], geo["m"]
                 if layer:
                     g_alpha, g_q = geo["alpha"], geo["q"]
@@ -335,6 +351,8 @@ class _Baseline:
             np.einsum("kij,kij->i", MC, win, out=rhs)
             rhs -= np.bincount(g_i4[k, : 4 * m], (g_nsc[k, :m] * P[:, None]).ravel(),
                                minlength=n)
+            rhs -= g_idt[k] * mom
+            mom = np.bincount(g_i4[k, : 4 * m], (g_mom[k, :m] * P[:, None]).ravel(), minlength=n)
             if self_weight:
                 rhs += Rg
             if tbsv:
@@ -741,7 +759,9 @@ def op_count(n_dof: int, n_sleepers: float, n_wheels: int, n_dof_vehicle: int,
     * sleeper_predict  dt^2/2 2, s(n+1) 3, segment 6; per sleeper: vs* 2, ys 4, yb 4, z 4,
       snap 1, xi (twice) 2, shape_y, the rail's predicted state at the 4 element DOFs
       (12 x 4 = 48), compliance, pad_force, scatter onto R (4 x 2 = 8); shape_y, compliance
-      and pad_force counted by :func:`law_flops` (this version: 62, 73, 13 flops)
+      and pad_force counted by :func:`law_flops` (this version: 62, 73, 13 flops); the
+      in-element inertia 50: r 2, taper 7, four cubics 24, momentum 2 + 2, loads 9 + 4
+      (and 6 other: max, min, compare, selects)
     * vehicle_predict  xdp, x: 6 d; wheel suspension forces (4 per K, C pair): 4 w d
     * contact_setup  s(n+1) 3; per wheel u* 4, delta* 3 (sine: + 4 and a sin)
     * contact_gs  per sweep and wheel: off-diagonal S F 2 (w - 1), c / s 1, 1 / G 1,
@@ -769,7 +789,8 @@ def op_count(n_dof: int, n_sleepers: float, n_wheels: int, n_dof_vehicle: int,
     * rail_backward  y 8 + 8, LU[3..6] 32:                       48 n
     * rail_update  y 8, Z 8 w, u v a 24, u v a w1 w2 40:        (72 + 8 w) n
     * sleeper_predict  per sleeper: ys yb vs as vb ab 48, ys yb P 24, u v a at 4 DOFs 96,
-      R at 4 DOFs read + write 64:                              232 m
+      R at 4 DOFs read + write 64, the in-element momentum and its element read + write
+      40:                                                       272 m
     * sleeper_correct  per sleeper: reads ys yb vs as vb ab P phi gap + tl, writes
       vs as vb ab:                                              108 m
     * vehicle_predict  x xd xdd 24 d, xdp x 16 d, K C wheel rows 16 w d, fg fw 16 w
@@ -803,9 +824,9 @@ def op_count(n_dof: int, n_sleepers: float, n_wheels: int, n_dof_vehicle: int,
     term("rail_forward", 6 * n, 0)  # its bytes are in rail_rhs (fused loop)
     term("rail_backward", 7 * n, 48 * n)
     term("rail_update", (21 + 2 * w) * n, (72 + 8 * w) * n, other=2 * n)
-    per_sl = 2 + 4 + 4 + 4 + 1 + 2 + shp[0] + 48 + cmp_[0] + pad[0] + 8
-    term("sleeper_predict", 2 + 3 + 6 + per_sl * m, 232 * m,
-         invariant=(shp[1] + cmp_[1] + pad[1]) * m, other=3 * m)
+    per_sl = 2 + 4 + 4 + 4 + 1 + 2 + shp[0] + 48 + cmp_[0] + pad[0] + 8 + 50
+    term("sleeper_predict", 2 + 3 + 6 + per_sl * m, 272 * m,
+         invariant=(shp[1] + cmp_[1] + pad[1]) * m, other=9 * m)
     term("vehicle_predict", 6 * d + 4 * w * d, 40 * d + 16 * w * d + 16 * w)
     term("contact_setup", 3 + 7 * w + (4 * w if sine else 0), 66 * w, trans=w if sine else 0)
     term("contact_gs", S * w * (2 * w + 1) + S * w * I * 16,

@@ -5,10 +5,12 @@ finest.
 
 The deflection under a moving load varies with the sleeper passing; tmem's elements get it
 exactly in statics (the in-element compliance of each pad, docs/model.md, "Point forces
-inside elements"). Printed per speed: the RMS of that variation on the finest mesh and, per
-element length, the RMS of the difference from it relative to that variation (and the mean
-difference). ``--set`` changes the track (e.g. ``track.rail.shear_rigidity_N=1e14``: a
-shear-stiff rail; ``track.pad_damping_Ns_m=0``).
+inside elements") and at speed with the inertia of each pad's in-element field ("Pads moving
+through the elements"). Printed per speed: the RMS of that variation on the finest mesh and,
+per element length, the RMS of the difference from it relative to that variation (and the
+mean difference). ``--set`` changes the track or the numerics (e.g.
+``numerics.in_element_inertia=false``: without that inertia; ``track.rail.shear_rigidity_N=
+1e14``: a shear-stiff rail; ``track.pad_damping_Ns_m=0``).
 
     python tools/moving_load_mesh.py [--speeds 20,320] [--elements 0.025,0.05,0.125,0.25,0.5]
                                      [--dt 5e-6] [--set KEY=VALUE ...]

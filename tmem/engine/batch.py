@@ -79,6 +79,8 @@ def pack(inst: Instance) -> tuple[np.void, np.void]:
         irr_x0=inst.profile[0] if inst.profile is not None else 0.0,
         irr_inv_dx=1.0 / inst.profile[1] if inst.profile is not None else 0.0,
         win_lo=inst.window[0] if inst.window else 1.0, win_hi=inst.window[1] if inst.window else 0.0,
+        li=1.0 if num.in_element_inertia else 0.0,
+        li_len=inst.mesh.taper_length, li_edge=inst.mesh.taper_length + inst.mesh.h,
         **{
             k: c[k] for k in ("a0", "a1", "a2", "a3", "a4", "a5", "a6", "a7")},
     )
@@ -163,6 +165,7 @@ def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
                       np.ascontiguousarray(first.vehicle.wheel_offsets, dtype=float),
                       2 * (first.mesh.n_layer + 1) if first.mesh.n_layer else 0)
 
+    eng.lic.from_numpy(b.local_inertia)
     LU, Z, S = effective_factors(padded[: g_active * LANES])
     LU = np.concatenate([LU, np.repeat(LU[-1:], Bp - len(LU), axis=0)])
     Z = np.concatenate([Z, np.repeat(Z[-1:], Bp - len(Z), axis=0)])

@@ -326,6 +326,8 @@ class BatchEngine:
         self.u, self.v, self.a, self.w1, self.w2, self.R, self.y = (vec() for _ in range(7))
         ti.root.dense(ti.ij, (G, npad)).place(self.u, self.v, self.a, self.w1, self.w2, self.R,
                                               self.y)
+        # the cubics m1_0, m1_2, n1_0, n1_2 of tmem.rail.local_inertia_deflection
+        self.lic = ti.field(f64, shape=(4, 4))
         # the band LU of each lane, row by row: the NB entries of a row are the members of
         # one cell (constant offsets from the row's address, one index computation a row)
         self.LU = [ti.Vector.field(LANES, f64) for _ in range(NB)]
@@ -345,7 +347,12 @@ class BatchEngine:
         for nm in names:
             setattr(self, nm, vec())
         self.tl = ti.Vector.field(LANES, i32)
-        ti.root.dense(ti.ij, (G, ns)).place(*(getattr(self, nm) for nm in names), self.tl)
+        # the momentum of each pad's in-element field at the last step on its element's
+        # deflection DOFs (tmem.rail, "Pads moving through the elements"), and that element
+        self.mo0, self.mo2 = vec(), vec()
+        self.mel = ti.Vector.field(LANES, i32)
+        ti.root.dense(ti.ij, (G, ns)).place(*(getattr(self, nm) for nm in names), self.tl,
+                                            self.mo0, self.mo2, self.mel)
         # the sleeper window lo..hi of each instance at the step being taken (group_segment)
         self.wlo = ti.field(i32, shape=Bp)
         self.whi = ti.field(i32, shape=Bp)
@@ -526,6 +533,9 @@ class BatchEngine:
             self.vb[g, i] = ti.Vector([0.0] * LANES)
             self.ab[g, i] = ti.Vector([0.0] * LANES)
             self.P[g, i] = ti.Vector([0.0] * LANES)
+            self.mo0[g, i] = ti.Vector([0.0] * LANES)
+            self.mo2[g, i] = ti.Vector([0.0] * LANES)
+            self.mel[g, i] = ti.Vector([0] * LANES)
 
     @ti.kernel
     def upload_profiles(self, zp: ti.types.ndarray()):
@@ -758,6 +768,15 @@ class BatchEngine:
         k1 = self.lane_vector(g, "k1")
         c1 = self.lane_vector(g, "c1")
         yr_far = self.lane_vector(g, "yr_far")
+        li = self.lane_vector(g, "li")
+        li_len = self.par[b0, PIDX["li_len"]]
+        r_front = self.par[b0, PIDX["r_front"]]
+        idt = ti.select(n > 0, 1.0 / dt, 0.0)
+        inv_li = 1.0 / li_len
+        li_rear = r_rear + self.par[b0, PIDX["li_edge"]]  # the tapers' inner edges
+        li_front = r_front - self.par[b0, PIDX["li_edge"]]
+        liv = li * V * inv_h
+        cf = [[self.lic[k, kd] for kd in ti.static(range(4))] for k in ti.static(range(4))]
         s1 = self.group_position(g, n)
         lo, hi, run, LO, HI = self.group_window(g)
         for i in range(LO, HI + 1):
@@ -773,6 +792,29 @@ class BatchEngine:
             e = ti.min(ti.max(ti.cast(ti.floor(z), ti.i32), 0), n_el - 1)
             xi = z - e
             N0, N1, N2, N3, D0, D1, D2, D3 = self.shape_y(xi, h, inv_h, phi_r, cphi)
+            # the inertia of the pad's in-element field moving through the element (tmem.rail,
+            # "Pads moving through the elements"), per unit pad force P (it does not depend on
+            # P, so it is off the critical path): momentum mu_a = -w (V / h) m1_a on the
+            # element's deflection DOFs a = 0, 2, load (N_a - mu_a / dt + w (V / h) V n1_a) P
+            # minus the last step's momentum / dt; w falls to 0 at the clamped ends
+            r = i * Ls - s1
+            depth = ti.max(ti.max(li_rear - r, r - li_front), 0.0)
+            xl = ti.min(depth * inv_li, 1.0)
+            wq = liv * (1.0 - xl * xl * xl)
+            mp = [ti.Vector([cf[k][3]] * LANES) for k in ti.static(range(4))]
+            for kd in ti.static(range(2, -1, -1)):
+                for k in ti.static(range(4)):
+                    mp[k] = mp[k] * xi + cf[k][kd]
+            mu0 = -wq * mp[0]
+            mu2 = -wq * mp[1]
+            K0 = N0 - idt * mu0 + wq * V * mp[2]
+            K2 = N2 - idt * mu2 + wq * V * mp[3]
+            # the last step's momentum: here if the pad was in this element, else on its last
+            # element (the scatter below)
+            mo0 = self.mo0[g, sl]
+            mo2 = self.mo2[g, sl]
+            mel = self.mel[g, sl]
+            same = mel == e
             # the rail's state at the element's 4 DOFs, gathered per lane (loads only: the
             # arithmetic is the same instructions for every lane)
             U0 = ti.Vector([0.0] * LANES)
@@ -817,14 +859,19 @@ class BatchEngine:
             # in-element compliance g: exact statics; tmem.laws.pad_force)
             gl, dgl = compliance(xi, h, EI, kGA)
             P = pad_force(yr, vr, sr, ys, vsp, k1, c1, V, gl, dgl)
+            pt0 = mu0 * P
+            pt2 = mu2 * P
+            F0 = K0 * P + ti.select(same, idt * mo0, 0.0)
+            F1 = N1 * P
+            F2 = K2 * P + ti.select(same, idt * mo2, 0.0)
+            F3 = N3 * P
             on = act != 0
+            self.mo0[g, sl] = ti.select(on, pt0, mo0)
+            self.mo2[g, sl] = ti.select(on, pt2, mo2)
+            self.mel[g, sl] = ti.select(on, e, mel)
             self.ys[g, sl] = ti.select(on, ys, self.ys[g, sl])
             self.yb[g, sl] = ti.select(on, yb, self.yb[g, sl])
             self.P[g, sl] = ti.select(on, P, self.P[g, sl])
-            F0 = N0 * P
-            F1 = N1 * P
-            F2 = N2 * P
-            F3 = N3 * P
             for l in ti.static(range(LANES)):
                 if act[l] != 0:
                     p0 = 2 * e[l] + HB
@@ -832,6 +879,10 @@ class BatchEngine:
                     self.R[g, p0 + 1][l] = self.R[g, p0 + 1][l] - F1[l]
                     self.R[g, p0 + 2][l] = self.R[g, p0 + 2][l] - F2[l]
                     self.R[g, p0 + 3][l] = self.R[g, p0 + 3][l] - F3[l]
+                    if same[l] == 0:
+                        pe = 2 * mel[l] + HB
+                        self.R[g, pe][l] = self.R[g, pe][l] - idt * mo0[l]
+                        self.R[g, pe + 2][l] = self.R[g, pe + 2][l] - idt * mo2[l]
 
     @ti.func
     def group_correct(self, g, n):
