@@ -96,10 +96,12 @@ def test_dt_contact_force_series_converges_first_order():
     1.0 (98, 57, 23, 13 N), because the pad damper sees the Timoshenko rail's slope jumps at
     nodes and under the wheels in mid-step (module docstring; the shear-stiff test below
     shows rate 2). The inertia adds a first-order part of about 20 N at 1e-5 s (0.025 % of
-    the wheel load): its load is the change of the pads' momentum over a step, from the
-    explicit pad forces. It is not the timing of the momentum's jumps at node crossings: with
-    steps on which every crossing falls, the errors are 151, 93, 46 and 26 N. The peak comes
-    closer with it (0.001 % at 4e-5 s against 0.063 % without; the test below)."""
+    the wheel load); its load is the change of the pads' momentum over a step. Not its cause:
+    the timing of the momentum's jumps at node crossings (with steps on which every crossing
+    falls, the errors are 151, 93, 46 and 26 N), nor the explicit pad force (the all-implicit
+    reference has the same part: 81, 37, 25 N at 4e-5 ... 1e-5 s against 70, 24, 13 N
+    without). The peak comes closer with it (0.001 % at 4e-5 s against 0.063 % without; the
+    test below)."""
     ref = simulate(dt_s=DT_REF)
     err = np.array([series_difference_rms(ref, simulate(dt_s=dt)) for dt in DTS])
     rate = observed_order(DTS, err)
