@@ -116,9 +116,10 @@ def test_largest_force_near_the_voids_includes_the_window_edges(case1, monkeypat
     # where a wheel's largest force in the window is (the largest first): end the window a
     # third of a step before it, where that wheel's force at the edge is above every force
     # left inside the window
-    peaks = sorted(((j, int(np.argmax(np.where((res.position - o >= lo) & (res.position - o <= hi),
-                                                res.contact_force[:, j], -np.inf))))
-                    for j, o in enumerate(offsets)), key=lambda jk: -res.contact_force[jk[1], jk[0]])
+    inside_window = [(res.position - o >= lo) & (res.position - o <= hi) for o in offsets]
+    peaks = sorted(((j, int(np.argmax(np.where(m, res.contact_force[:, j], -np.inf))))
+                    for j, m in enumerate(inside_window)),
+                   key=lambda jk: -res.contact_force[jk[1], jk[0]])
     for j, k in peaks:
         x_end = res.position[k] - offsets[j] - (res.position[k] - res.position[k - 1]) / 3.0
         inside, expected = _window_maxima(res, offsets, lo, x_end)

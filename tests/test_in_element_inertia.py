@@ -58,6 +58,7 @@ def test_the_in_element_inertia_vanishes_with_the_element_length(moving_load):
     0.25 m): on 0.05 m under a third of what it is on 0.25 m; the mean deflection under the
     load moves by less than 1e-5 of itself."""
     change = {h: moving_load[(h, True)] - moving_load[(h, False)] for h in (0.05, 0.25)}
-    assert np.std(change[0.05]) < np.std(change[0.25]) / 3.0, {h: np.std(c) for h, c in change.items()}
+    rms = {h: np.std(c) for h, c in change.items()}
+    assert rms[0.05] < rms[0.25] / 3.0, rms
     for h in (0.05, 0.25):
         assert abs(change[h].mean()) < 1e-5 * moving_load[(h, True)].mean()

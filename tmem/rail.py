@@ -67,10 +67,10 @@ times the cost); (c) not the P' gamma part of the rate, smaller by about h over 
 on which P changes (its explicit difference made the step unstable); and (d) a weight
 1 - x^3 across the absorbing layers (x the depth into the layer, 0 to 1, reached one
 element before the clamped end), so that the sleepers enter and leave the segment without
-momentum. Under a moving load at 320 km/h this takes the error of the rail's deflection between the sleepers on
-0.25 m elements from 2.3 % to 0.6 %, and on the default Monte Carlo's samples the mesh error
-of the peak from 0.38 % to 0.08 % at most (docs/model.md, "Pads moving through the
-elements").
+momentum. Under a moving load at 320 km/h this takes the error of the rail's deflection
+between the sleepers on 0.25 m elements from 2.3 % to 0.6 %, and on the default Monte
+Carlo's samples the mesh error of the peak from 0.38 % to 0.08 % at most (docs/model.md,
+"Pads moving through the elements").
 
 The rail part is implicit (in the Newmark effective matrix), the sleepers' and ballast masses'
 part trapezoidal in their new velocity, so no alpha makes the step unstable. Default 6 m and
@@ -237,8 +237,7 @@ def local_inertia_polynomials(rail: Rail, h: float) -> np.ndarray:
     psi_gamma) ds and n1_a the same with dNy_a/dr, dNpsi_a/dr. Computed exactly by parts:
     m1 = A' - h B, n1 = B' - h C with A, B, C the integrals of gamma against N, dN/dr and
     d2N/dr2 (gamma and psi_gamma vanish at the clamped ends), which are polynomials in xi
-    of degree 8: fitted on 4 degree's worth of Chebyshev points, they are exact to
-    round-off."""
+    of degree 8: fitted on 24 Chebyshev points, they are exact to round-off."""
     phi = 12.0 * rail.EI / (rail.kappa_GA * h * h)
     deg = LOCAL_INERTIA_DEGREE
     npts = 2 * deg + 8
