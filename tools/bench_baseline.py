@@ -203,10 +203,7 @@ class _Baseline:
         # the pads' in-element field inertia (tmem.rail, "Pads moving through the elements"):
         # momentum mu P on the deflection DOFs, load kap P = (N - mu / dt + w (V / h) V n1) P
         # (1 / dt = 0 on the first step) less the last step's momentum / dt
-        r = iLs - s1[:, None]
-        depth = np.maximum(np.maximum(r_rear + p["li_edge"] - r, r - (r_front - p["li_edge"])), 0.0)
-        x = np.minimum(depth / p["li_len"], 1.0)
-        wq = p["li"] * (1.0 - x * x * x) * V * p["inv_h"]
+        wq = p["li"] * self.inst.mesh.local_inertia_weight(iLs - s1[:, None]) * V * p["inv_h"]
         mn = rl.local_inertia(xi, self.inst.bands.local_inertia)  # m1_0, m1_2, n1_0, n1_2
         idt = np.where(np.arange(n0, n1) > 0, 1.0 / dt, 0.0)[:, None]
         mu = np.zeros_like(N)

@@ -80,7 +80,7 @@ def pack(inst: Instance) -> tuple[np.void, np.void]:
         irr_inv_dx=1.0 / inst.profile[1] if inst.profile is not None else 0.0,
         win_lo=inst.window[0] if inst.window else 1.0, win_hi=inst.window[1] if inst.window else 0.0,
         li=1.0 if num.in_element_inertia else 0.0,
-        li_len=inst.mesh.taper_length, li_edge=inst.mesh.taper_length + inst.mesh.h,
+        li_len=inst.mesh.taper_length,
         **{
             k: c[k] for k in ("a0", "a1", "a2", "a3", "a4", "a5", "a6", "a7")},
     )

@@ -773,8 +773,8 @@ class BatchEngine:
         r_front = self.par[b0, PIDX["r_front"]]
         idt = ti.select(n > 0, 1.0 / dt, 0.0)
         inv_li = 1.0 / li_len
-        li_rear = r_rear + self.par[b0, PIDX["li_edge"]]  # the tapers' inner edges
-        li_front = r_front - self.par[b0, PIDX["li_edge"]]
+        li_rear = r_rear + (li_len + h)  # the tapers' inner edges (tmem.rail.RailMesh)
+        li_front = r_front - (li_len + h)
         liv = li * V * inv_h
         cf = [[self.lic[k, kd] for kd in ti.static(range(4))] for k in ti.static(range(4))]
         s1 = self.group_position(g, n)

@@ -26,7 +26,7 @@ MAX_WHEELS = 64  # wheels per vehicle a batch accepts (the contact solve loops o
 
 PARAMS = ("dt V h phi r_rear r_front Ls k1 c1 k2 c2 k3 c3 kbs cbs ms_inv mb_inv gs gb sw cf "
           "yr_far ys_far yb_far a0 a1 a2 a3 a4 a5 a6 a7 G kH amp lam s_init EI kGA inv_h cphi "
-          "lay_len lay_rate lay_pow irr_x0 irr_inv_dx win_lo win_hi li li_len li_edge").split()
+          "lay_len lay_rate lay_pow irr_x0 irr_inv_dx win_lo win_hi li li_len").split()
 IPARAMS = ("contact nvoid n_elem sleepers tensionless rec_start rec_every hi_prev n_total "
            "diverged frame_every irr_n").split()
 PIDX = {k: i for i, k in enumerate(PARAMS)}
