@@ -17,22 +17,31 @@ from tmem.scenario import load_scenario
 from tmem.simulate import run_batch
 
 CASE1 = Path(__file__).resolve().parent.parent / "scenarios" / "paper_4_2_case1.toml"
-LOAD = '[vehicle]\nkind = "load"\nstatic_load_N = 82450.0\n\n'
+LOAD = '[vehicle]\nkind = "load"\nstatic_load_N = 82450.0\n\n'  # case 1's static wheel load
 VOID = "[[voids]]\nsleeper = 0\nloss = 1.0\ngap_m = 0.0\n"
+# 3 m (five sleeper bays: every position of the sleepers against a 0.25 m mesh) after a 3 m
+# run-in, 6 m of rail ahead and behind
+NUMERICS = ["numerics.run_in_m=3", "numerics.passage_m=3", "numerics.start_m=0",
+            "numerics.length_ahead_m=6", "numerics.length_behind_m=6"]
+
+
+def moving_load_text() -> str:
+    """Case 1's file with its vehicle replaced by the constant load and its void removed
+    (also used by tools/moving_load_mesh.py)."""
+    text = CASE1.read_text()
+    text = text[: text.index("[vehicle]")] + LOAD + text[text.index("[irregularity]"):]
+    if VOID not in text:
+        raise ValueError(f"{CASE1}: its void table changed; update {Path(__file__).name}")
+    return text.replace(VOID, "")
 
 
 @pytest.fixture(scope="module")
 def moving_load(tmp_path_factory):
-    """Deflection under the load at 320 km/h over 3 m (five sleeper bays, every position
-    of the sleepers against the 0.25 m mesh), per (element length, inertia on)."""
-    text = CASE1.read_text()
-    text = text[: text.index("[vehicle]")] + LOAD + text[text.index("[irregularity]"):]
-    assert VOID in text
+    """Deflection under the load at 320 km/h over the passage, per (element length,
+    inertia on)."""
     path = tmp_path_factory.mktemp("load") / "moving_load.toml"
-    path.write_text(text.replace(VOID, ""))
-    sc = load_scenario(path, ["speed_kmh=320", "numerics.dt_s=1e-5", "numerics.run_in_m=3",
-                              "numerics.passage_m=3", "numerics.start_m=0",
-                              "numerics.length_ahead_m=6", "numerics.length_behind_m=6"])[0]
+    path.write_text(moving_load_text())
+    sc = load_scenario(path, ["speed_kmh=320", "numerics.dt_s=1e-5", *NUMERICS])[0]
     cases = [(h, on) for h in (0.05, 0.25) for on in (True, False)]
     runs = run_batch([dataclasses.replace(sc, numerics=dataclasses.replace(
         sc.numerics, element_length=h, in_element_inertia=on)) for h, on in cases])

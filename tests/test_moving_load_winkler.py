@@ -23,8 +23,9 @@ Numerical choices (and why):
   has to integrate the transient faithfully.
 * Mesh: elements 0.25, 0.2 and 0.1 m (11-27 per 2.7 m wavelength of the critical wave
   number (k_f / EI)^(1/4) = 2.33 /m). The acceptance checks use 0.2 m; the three together give
-  the convergence rate. All three meshes have 400 elements (half-lengths 50, 40, 20 m), so the
-  batch shape, and hence the compiled Taichi kernel, is the same for all of them.
+  the convergence rate. All three meshes have 520 elements with the default 6 m absorbing
+  layers at both ends (half-lengths 59, 46, 20 m), so the batch shape, and hence the compiled
+  Taichi kernel, is the same for all of them.
 * Truncation: at 0.9 v_cr the closed-form steady state has decayed to 2e-4 of its peak 10 m from
   the load and to 4e-8 at 20 m (the shortest half-length used); ``test_truncated_ends`` checks
   both the closed form at the segment ends and the computed profile near them.
@@ -51,7 +52,7 @@ SETTLE_S = 0.15  # [s] run-in (not recorded)
 RECORD_S = 0.02  # [s] recorded passage
 RECORD_EVERY = 10
 FRACTIONS = (0.3, 0.6, 0.9)  # speed / critical speed
-HALF_LENGTH = {0.25: 50.0, 0.2: 40.0, 0.1: 20.0}  # element length [m] -> length ahead/behind [m]
+HALF_LENGTH = {0.25: 59.0, 0.2: 46.0, 0.1: 20.0}  # element length [m] -> length ahead/behind [m]
 H_CHECK = 0.2  # the mesh of the acceptance checks [m]
 WINDOW = 5.0  # [m], |r| <= WINDOW: where the steady state has any size (below 1.2 % beyond)
 

@@ -6,6 +6,7 @@ step used here."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -29,8 +30,13 @@ SHORT = ["numerics.run_in_m=2", "numerics.start_m=-3", "numerics.passage_m=24",
          "numerics.absorbing_length_m=2"]
 
 
-def _pair(overrides):
+def _pair(overrides, passage_m: float | None = None):
+    """Both paths on the shortened case 1 with these overrides; ``passage_m`` cuts the
+    recorded passage short (the same start: the first rows of the longer run's)."""
     sc, _ = load_scenario(CASE1, SHORT + overrides)
+    if passage_m is not None:  # past the scenario's cross-checks, which want every wheel
+        sc = dataclasses.replace(sc, numerics=dataclasses.replace(sc.numerics,
+                                                                  passage=passage_m))
     (fast,) = run_batch([sc])
     ref = run_reference(sc)
     return fast, ref
@@ -60,13 +66,16 @@ def test_peak_contact_force_matches_reference_at_320kmh(case1_pair):
 def test_both_paths_apply_the_same_in_element_inertia(case1_pair):
     """The inertia of the pads' in-element deflection (tmem.rail, "Pads moving through the
     elements") is one model in both paths, not two: what it changes in the contact-force
-    series is the same in the batch and in the reference, to 3 % RMS of the change
-    (measured: 264 N RMS, the two changes 3.8 N apart at dt 2e-5 s and 1.2 N at 1e-5 s, an
-    integrator difference)."""
+    series is the same in the batch and in the reference, to 3 % RMS of the change, over the
+    first 8 m of the passage (the front wheel over the hanging sleeper). Measured at dt
+    2e-5 s: 271 N RMS there, the two changes 3.9 N apart (1.4 %; over the whole passage
+    264 N and 3.8 N, and 1.2 N at 1e-5 s: an integrator difference)."""
     fast, ref = case1_pair
-    fast0, ref0 = _pair(["numerics.dt_s=2e-5", "numerics.in_element_inertia=false"])
-    d_fast = fast.contact_force - fast0.contact_force
-    d_ref = ref.contact_force - ref0.contact_force
+    fast0, ref0 = _pair(["numerics.dt_s=2e-5", "numerics.in_element_inertia=false"], 8.0)
+    rows = len(fast0.t)
+    assert np.array_equal(fast.t[:rows], fast0.t) and np.array_equal(ref.t[:rows], ref0.t)
+    d_fast = fast.contact_force[:rows] - fast0.contact_force
+    d_ref = ref.contact_force[:rows] - ref0.contact_force
     rms = np.sqrt(np.mean(d_ref ** 2))
     assert rms > 150.0, rms
     assert np.sqrt(np.mean((d_fast - d_ref) ** 2)) < 0.03 * rms

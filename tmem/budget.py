@@ -31,6 +31,7 @@ def _pow2(n: float) -> float:
 
 def estimate(sc: Scenario) -> Needs:
     """Steps and memory of a recorded run of ``sc``, as tmem.simulate would allocate them."""
+    from .engine.batch import REC_RING
     from .engine.layout import LANES, n_channels
     from .vehicle import vehicle_system
 
@@ -49,7 +50,9 @@ def estimate(sc: Scenario) -> Needs:
     slots = span / sc.track.sleeper_spacing + 4.0 \
         if sc.track.has_sleepers else 0.0
     lanes = LANES  # a single run fills one lane group
-    engine = lanes * _pow2(rows) * channels * 8.0
+    # the engine's record ring and its copy on the host, and the gathered series
+    ring = lanes * REC_RING * channels * 8.0
+    engine = 2.0 * ring + lanes * rows * channels * 8.0
     series = 3.0 * rows * channels * 8.0  # RunResult arrays and the Parquet table
     static = 2.0 * (dofs + 2.0 * slots) ** 2 * 8.0  # dense static system and its factor
     return Needs(int(min(steps, 2**62)), int(min(rows, 2**62)), channels, int(dofs),

@@ -29,25 +29,13 @@ from pathlib import Path
 os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))  # the scenario is the test's (test_in_element_inertia)
 
 import numpy as np  # noqa: E402
 
 from tmem.scenario import load_scenario  # noqa: E402
 from tmem.simulate import run_batch  # noqa: E402
-
-CASE1 = ROOT / "scenarios" / "paper_4_2_case1.toml"
-LOAD = '[vehicle]\nkind = "load"\nstatic_load_N = 82450.0\n\n'  # case 1's static wheel load
-VOID = "[[voids]]\nsleeper = 0\nloss = 1.0\ngap_m = 0.0\n"
-
-
-def load_scenario_text() -> str:
-    """Case 1's file with its vehicle replaced by the constant load and its void removed."""
-    text = CASE1.read_text()
-    start, end = text.index("[vehicle]"), text.index("[irregularity]")
-    out = text[:start] + LOAD + text[end:]
-    if VOID not in out:
-        raise SystemExit(f"{CASE1}: its void table changed; update {Path(__file__).name}")
-    return out.replace(VOID, "")
+from test_in_element_inertia import NUMERICS, moving_load_text  # noqa: E402
 
 
 def main() -> None:
@@ -62,12 +50,10 @@ def main() -> None:
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "moving_load.toml"
-        path.write_text(load_scenario_text())
+        path.write_text(moving_load_text())
         for v in (float(s) for s in args.speeds.split(",")):
             sc = load_scenario(path, [f"speed_kmh={v:g}", f"numerics.dt_s={args.dt!r}",
-                                      "numerics.run_in_m=3", "numerics.passage_m=3",
-                                      "numerics.start_m=0", "numerics.length_ahead_m=6",
-                                      "numerics.length_behind_m=6", *args.set])[0]
+                                      *NUMERICS, *args.set])[0]
             res = run_batch([dataclasses.replace(sc, numerics=dataclasses.replace(
                 sc.numerics, element_length=h)) for h in hs])
             ref = res[0].rail_deflection[:, 0]

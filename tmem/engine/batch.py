@@ -24,6 +24,10 @@ from .layout import (CONTACT_HERTZ, CONTACT_LINEAR, CONTACT_PRESCRIBED, HB, IIDX
                      LANES, PARAM_DTYPE, decode, n_groups)
 
 _ENGINES: dict = {}
+# Sizes of the engine's record rings (compile-time constants, the same for any run length):
+# recorded rows, and frames; run_group drains them between chunks of steps
+REC_RING = 4096
+FRAME_RING = 64
 timing: dict = {}  # of the last kernel batch: setup_s, kernel_s, instance_steps, engine_bytes
 
 
@@ -148,10 +152,10 @@ def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
     n, ns = first.mesh.n_dof, first.n_slots
     nq, nw = first.vehicle.n_upper, first.vehicle.n_wheels
     nv = _capacity(max(len(i.scenario.voids) for i in insts), 8)
-    nrec = max(n_recorded_rows(i, record) for i in insts)
-    nrec = _capacity(nrec, 1) if nrec else 0
+    n_rows = [n_recorded_rows(i, record) for i in insts]
+    nrec = REC_RING if max(n_rows) else 0
     winkler = first.scenario.track.kind == "winkler"
-    nfr = _capacity((nrec - 1) // frame_every + 1, 1) if frame_every and nrec else 0
+    nfr = FRAME_RING if frame_every and nrec else 0
     n_prof = max((len(i.profile[2]) for i in insts if i.profile is not None), default=0)
     nprof = _capacity(n_prof, 1024) if n_prof else 0
     eng = _engine((cap, n, ns, nq, nw, nv, nrec, winkler, nfr, first.mesh.n_layer > 0, nprof))
@@ -223,10 +227,21 @@ def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
         eng.upload_profiles(zp)
 
     n_max = max(i.n_total for i in insts)
+    # a chunk writes at most one row per step and one frame per frame_every rows: the rings
+    # hold a chunk
+    chunk = chunk_steps
+    if nrec:
+        chunk = min(chunk, REC_RING)
+    if nfr:
+        every = min(i.scenario.numerics.record_every for i in insts)
+        chunk = min(chunk, FRAME_RING * frame_every * every)
+    records = _Records(eng, insts, n_rows, frame_every if nfr else 0)
     t_kernel = time.perf_counter()
-    for n0 in range(0, n_max, chunk_steps):
-        n1 = min(n0 + chunk_steps, n_max)
+    for n0 in range(0, n_max, chunk):
+        n1 = min(n0 + chunk, n_max)
         eng.advance(n0, n1, g_active, task_stride(g_active, eng.threads))
+        if nrec:
+            records.take(n0, n1)
         if progress is not None:
             done[0] += sum(max(0, min(n1, i.n_total) - n0) for i in insts)
             progress(done[0], total)
@@ -235,15 +250,15 @@ def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
                   instance_steps=sum(i.n_total for i in insts), engine_bytes=eng.nbytes(),
                   batch=B, capacity=cap)
 
-    hist = np.zeros(eng.hist.shape)
+    hist = records.hist
     stats = np.zeros((Bp, 2 * nw + 4))
     ip = np.zeros((Bp, len(IIDX)), dtype=np.int32)
     div_step = np.zeros(Bp, dtype=np.int32)
-    eng.download(hist, stats, ip, div_step)
+    eng.download(stats, ip, div_step)
     fmax, fmin = stats[:, :nw], stats[:, nw : 2 * nw]
     dmax, vmax, div_value = stats[:, 2 * nw], stats[:, 2 * nw + 1], stats[:, 2 * nw + 2]
     fwin = stats[:, 2 * nw + 3]
-    frames = (eng.fr_rail.to_numpy(), eng.fr_ys.to_numpy(), eng.fr_yb.to_numpy()) if nfr else None
+    frames = records.frames if nfr else None
     final = eng.rail_deflection() if final_state else None
     out = []
     for k, inst in enumerate(insts):
@@ -272,6 +287,40 @@ def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
     for k, res in zip(order, out):
         back[k] = res
     return back
+
+
+class _Records:
+    """The recorded series (and frames) of a batch's instances, gathered from the engine's
+    rings after each chunk of steps: row r of instance k's series is ring row r mod REC_RING
+    of lane k, frame f (row f frame_every) ring slot f mod FRAME_RING."""
+
+    def __init__(self, eng, insts: list[Instance], n_rows: list[int], frame_every: int):
+        self.eng, self.insts, self.n_rows, self.every = eng, insts, n_rows, frame_every
+        self.hist = np.full((eng.Bp, max(n_rows), eng.nch), np.nan)
+        self.ring = np.zeros((eng.Bp, eng.nrec1, eng.nch))
+        if frame_every:
+            n_fr = (max(n_rows) - 1) // frame_every + 1
+            self.frames = tuple(np.zeros((len(insts), n_fr, w)) for w in (eng.n // 2, eng.ns, eng.ns))
+            self.fring = tuple(np.zeros((eng.B, FRAME_RING, w)) for w in (eng.n // 2, eng.ns, eng.ns))
+        else:
+            self.fring = (np.zeros((1, 1, 1)),) * 3
+
+    def take(self, n0: int, n1: int) -> None:
+        """Gather the rows that steps n0 .. n1 - 1 recorded (step n records row
+        (n + 1 - rec_start) / record_every where that is a whole number)."""
+        self.eng.drain(self.ring, *self.fring)
+        for k, inst in enumerate(self.insts):
+            every = inst.scenario.numerics.record_every
+            last = min(n1, inst.n_total) - inst.rec_start  # m = n + 1 - rec_start of the last
+            if last < 0 or n0 >= inst.n_total:
+                continue
+            first = max(0, -(-(n0 + 1 - inst.rec_start) // every))
+            rows = np.arange(first, min(last // every, self.n_rows[k] - 1) + 1)
+            self.hist[k, rows] = self.ring[k, rows % REC_RING]
+            if self.every:
+                fr = rows[rows % self.every == 0] // self.every
+                for full, ring in zip(self.frames, self.fring):
+                    full[k, fr] = ring[k, fr % FRAME_RING]
 
 
 def _frames(inst: Instance, rows: np.ndarray, every: int, rail, ys, yb) -> Frames:

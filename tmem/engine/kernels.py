@@ -68,6 +68,7 @@ from .layout import (  # noqa: E402
 )
 
 _initialised: dict = {}
+CACHE_BYTES = 1 << 30  # the cap on Taichi's offline cache of compiled kernels [bytes]
 
 
 def init(threads: int | None = None, debug: bool | None = None) -> None:
@@ -81,7 +82,11 @@ def init(threads: int | None = None, debug: bool | None = None) -> None:
         threads = int(env) if env else (os.cpu_count() or 1)
     if debug is None:
         debug = os.environ.get("TMEM_TAICHI_DEBUG", "") not in ("", "0")
-    extra = {}
+    # Compiled kernels are kept between runs (Taichi's offline cache), one set per batch
+    # shape, about 0.75 MB each. Taichi's default cap, 100 MiB, drops a quarter of them (the
+    # least recently used) whenever a process leaves more: a few dozen shapes (a sweep, the
+    # test suite) then recompile, 10-15 s each. 1 GiB keeps about 1400 shapes.
+    extra = dict(offline_cache_max_size_of_files=CACHE_BYTES)
     if os.environ.get("TMEM_TAICHI_CACHE"):  # where compiled kernels are kept between runs
         extra["offline_cache_file_path"] = os.environ["TMEM_TAICHI_CACHE"]
     # ti.init prints "[Taichi] Starting on arch=..." on stdout: keep stdout for results
@@ -90,6 +95,11 @@ def init(threads: int | None = None, debug: bool | None = None) -> None:
             arch=ti.cpu, default_fp=ti.f64, default_ip=ti.i32, cpu_max_num_threads=threads,
             # the default splits a parallel loop of < 1024 iterations onto one thread
             make_cpu_multithreading_loop=False, offline_cache=True, debug=debug,
+            # Taichi's control-flow-graph pass (store forwarding, dead stores) takes about
+            # 60 % of the step kernel's compile time, and LLVM does the same work after it:
+            # without it the kernel compiles in 6 s instead of 13-15 s, runs about 5 %
+            # faster, and gives bitwise the same numbers (tools/ab_kernel.py)
+            cfg_optimization=False,
             log_level=ti.WARN, **extra,
         )
     _initialised.update(threads=threads, debug=debug)
@@ -281,10 +291,13 @@ class BatchEngine:
     template kernel would recompile it).
 
     Shapes: B instances in G = ceil(B / LANES) groups, n rail DOFs, ns sleeper slots, nd
-    vehicle DOFs (nq upper + nw wheels), nv void slots, nrec recorded rows of the channels of
-    ``tmem.engine.layout.CHANNELS`` (column ``col_<name> + k`` of a row), and nfr
-    frames (the rail's nodal deflections and every sleeper slot's sleeper and ballast
-    displacement, at every ``frame_every``-th recorded row; nfr = 0: none). Lane-vector fields (rail): index [g, p];
+    vehicle DOFs (nq upper + nw wheels), nv void slots, a ring of nrec recorded rows of the
+    channels of ``tmem.engine.layout.CHANNELS`` (column ``col_<name> + k`` of a row; row r
+    of the series in ring row r mod nrec), and a ring of nfr frames (the rail's nodal
+    deflections and every sleeper slot's sleeper and ballast displacement, at every
+    ``frame_every``-th recorded row; frame f in ring slot f mod nfr; nfr = 0: none). The
+    rings are drained between chunks of steps (:meth:`drain`), so that their sizes, which
+    are compile-time constants, do not depend on the length of the run. Lane-vector fields (rail): index [g, p];
     scalar fields: index [b] with b = LANES g + l. Rail rows are padded by HB zeros at both
     ends (row p of the matrix is row p + HB of a padded field), so band loops need no tests.
     """
@@ -306,7 +319,7 @@ class BatchEngine:
         self.B, self.G, self.Bp = B, G, Bp
         self.n, self.ns, self.nq, self.nw, self.nd, self.nv, self.nch = n, ns, nq, nw, nd, nv1, nch
         self.winkler = int(bool(winkler))
-        self.npar, self.nipar, self.nrec1 = len(PARAMS), len(IPARAMS), max(nrec, 1)
+        self.npar, self.nipar, self.nrec, self.nrec1 = len(PARAMS), len(IPARAMS), nrec, max(nrec, 1)
         f64, i32 = ti.f64, ti.i32
         npad = n + 2 * HB
         # shared by the batch (band matrices, unpadded rows)
@@ -545,13 +558,11 @@ class BatchEngine:
             self.zp[b, k] = zp[b, k]
 
     @ti.kernel
-    def download(self, hist: ti.types.ndarray(), stats: ti.types.ndarray(),
+    def download(self, stats: ti.types.ndarray(),
                  ipar: ti.types.ndarray(), div_step: ti.types.ndarray()):
-        """hist (Bp, nrec, nch); stats (Bp, 2 nw + 4): fmax, fmin per wheel, dmax, vmax,
+        """stats (Bp, 2 nw + 4): fmax, fmin per wheel, dmax, vmax,
         div_value, fwin; ipar (Bp, n_ipar); div_step (Bp,)."""
         for b in range(self.Bp):
-            for r, c in ti.ndrange(self.nrec1, self.nch):
-                hist[b, r, c] = self.hist[b, r, c]
             for j in range(self.nw):
                 stats[b, j] = self.fmax[b, j]
                 stats[b, self.nw + j] = self.fmin[b, j]
@@ -562,6 +573,24 @@ class BatchEngine:
             for k in range(self.nipar):
                 ipar[b, k] = self.ipar[b, k]
             div_step[b] = self.div_step[b]
+
+    @ti.kernel
+    def drain(self, hist: ti.types.ndarray(), fr_rail: ti.types.ndarray(),
+              fr_ys: ti.types.ndarray(), fr_yb: ti.types.ndarray()):
+        """Copy the rings out and clear them (NaN: a row that a diverged instance no longer
+        writes reads NaN): hist (Bp, nrec, nch); fr_rail (B, nfr, n / 2), fr_ys and fr_yb
+        (B, nfr, ns), unused without frames."""
+        for b, r in ti.ndrange(self.Bp, self.nrec1):
+            for c in range(self.nch):
+                hist[b, r, c] = self.hist[b, r, c]
+                self.hist[b, r, c] = ti.math.nan
+        if ti.static(self.nfr > 0):
+            for b, f in ti.ndrange(self.B, self.nfr):
+                for k in range(self.n // 2):
+                    fr_rail[b, f, k] = self.fr_rail[b, f, k]
+                for k in range(self.ns):
+                    fr_ys[b, f, k] = self.fr_ys[b, f, k]
+                    fr_yb[b, f, k] = self.fr_yb[b, f, k]
 
     # ------------------------------------------------------------------ helpers
     @ti.func
@@ -1140,16 +1169,17 @@ class BatchEngine:
             rec_every = self.ipar[b, IIDX["rec_every"]]
             if m % rec_every == 0:
                 row = m // rec_every
-                if row < self.hist.shape[1]:
+                if ti.static(self.nrec > 0):
+                    rr = row % self.nrec1
                     for j in range(nw):
                         dj = self.u[g, self.wdof[j] + HB][l] + yr_far
-                        self.hist[b, row, self.col_contact_force + j] = self.F[b, j]
-                        self.hist[b, row, self.col_rail_deflection + j] = dj
+                        self.hist[b, rr, self.col_contact_force + j] = self.F[b, j]
+                        self.hist[b, rr, self.col_rail_deflection + j] = dj
                         xw = dj
                         if kind != CONTACT_PRESCRIBED:
                             xw = self.x[g, nq + j][l]
-                        self.hist[b, row, self.col_wheel_displacement + j] = xw
-                        self.hist[b, row, self.col_irregularity + j] = self.zw[b, j]
+                        self.hist[b, rr, self.col_wheel_displacement + j] = xw
+                        self.hist[b, rr, self.col_irregularity + j] = self.zw[b, j]
                     for k in range(nv):
                         i = self.vidx[b, k]
                         val = ti.math.nan
@@ -1157,14 +1187,14 @@ class BatchEngine:
                         if i >= lo and i <= hi:
                             val = self.ys[g, self.slot(i)][l]
                             valb = self.yb[g, self.slot(i)][l]
-                        self.hist[b, row, self.col_void_sleeper_displacement + k] = val
-                        self.hist[b, row, self.col_void_ballast_displacement + k] = valb
+                        self.hist[b, rr, self.col_void_sleeper_displacement + k] = val
+                        self.hist[b, rr, self.col_void_ballast_displacement + k] = valb
                     for r in range(nq):
-                        self.hist[b, row, self.col_vehicle_upper + r] = self.x[g, r][l]
+                        self.hist[b, rr, self.col_vehicle_upper + r] = self.x[g, r][l]
                 if ti.static(self.nfr > 0):
                     fe = self.ipar[b, IIDX["frame_every"]]
-                    if fe > 0 and row % fe == 0 and row // fe < self.nfr and b < self.B:
-                        fr = row // fe
+                    if fe > 0 and row % fe == 0 and b < self.B:
+                        fr = row // fe % self.nfr
                         for k in range(self.n // 2):
                             self.fr_rail[b, fr, k] = self.u[g, 2 * k + HB][l] + yr_far
                         for k in range(self.ns):
