@@ -19,6 +19,7 @@ thread-count batch and saves its series: the test runs it in fresh processes wit
 from __future__ import annotations
 
 import copy
+import dataclasses
 import os
 import subprocess
 import sys
@@ -38,8 +39,8 @@ NUMERICS = dict(dt_s=5e-5, element_length_m=0.5, length_ahead_m=2.0, length_behi
                 absorbing_length_m=2.0, run_in_m=8.0, start_m=-3.0, passage_m=26.0)
 VOID_SLEEPERS = np.arange(-5, 5)
 N_MIXED = 64
-# Instances compared one by one against a run on their own (each such run compiles its own
-# kernel shape, so only a few): a plain hanging sleeper, two voids with gaps and partial loss
+# Instances compared one by one against a run on their own (a batch of one is a kernel shape
+# of its own, compiled once): a plain hanging sleeper, two voids with gaps and partial loss
 # on tensionless ballast, no void at all, and a random three-void instance that is alone in
 # its batch_size=7 chunk. Their positions put them in different SIMD lanes and chunks.
 PROBES = (0, 13, 38, 63)
@@ -68,9 +69,9 @@ def _scenario(speed_kmh: float, voids: list[dict], tensionless: bool, self_weigh
 def mixed_scenarios():
     """64 instances on one mesh: speeds 250-350 km/h, void sets of 0-3 sleepers (gaps up to
     1 mm, support-loss factors 0.3-1), tensionless ballast on/off, self-weight on/off, both
-    readings of Table 2. Every seventh (0, 7, ..., 63) is at 250 km/h with three voids: it sets
-    the largest record length and void count of every batch_size=7 chunk, so that all of
-    them have one kernel shape (one compilation) -- the other six are random."""
+    readings of Table 2. Every seventh (0, 7, ..., 63) is at 250 km/h with three voids (the
+    longest record and the most voids of its batch_size=7 chunk); the other six are
+    random."""
     rng = np.random.default_rng(20261212)
     out = []
     for k in range(N_MIXED):
@@ -162,6 +163,49 @@ def test_batch_size_splitting_is_bitwise_invariant(scenarios, mixed):
     split = run_batch(scenarios, batch_size=7)
     for k, (a, b) in enumerate(zip(split, mixed)):
         assert_bitwise_same(a, b, f"instance {k}, batch_size=7 vs 64")
+
+
+def test_records_do_not_depend_on_the_chunking(scenarios, mixed):
+    """The engine records into fixed rings, which are drained between chunks of steps
+    (tmem.engine.batch.REC_RING, FRAME_RING). Whatever the chunks: instances recording every
+    step and every third step side by side in one batch, the run advanced in chunks of 333
+    steps (which do not divide the ring) and with frames every fourth recorded row, give
+    bitwise the series of the batch of 64 (every third row of them), over more rows than
+    the ring holds; the frames are bitwise those of the default chunks."""
+    from tmem.engine.batch import REC_RING
+    from tmem.simulate import run_batch
+
+    picks = (0, 13, 38)
+    every3 = [dataclasses.replace(scenarios[k], numerics=dataclasses.replace(
+        scenarios[k].numerics, record_every=3)) for k in picks]
+    batch = every3 + [scenarios[k] for k in picks]
+    runs = {chunk: run_batch(batch, chunk_steps=chunk, frame_every=4) for chunk in (333, 4096)}
+    assert len(mixed[0].t) > REC_RING  # the ring wraps round
+    for j, k in enumerate(picks):
+        for name in SERIES:
+            full = np.asarray(getattr(mixed[k], name))
+            for r, rows in ((runs[333][j], full[::3]), (runs[333][j + 3], full)):
+                assert _bits(getattr(r, name)) == _bits(rows), f"instance {k} {name}"
+    for a, b in zip(runs[333], runs[4096]):
+        for name in ("rail_deflection", "sleeper_displacement", "ballast_displacement"):
+            assert len(a.frames.rows) > 64
+            assert _bits(getattr(a.frames, name)) == _bits(getattr(b.frames, name)), name
+
+
+def test_the_run_length_does_not_change_the_kernel_shape(scenarios):
+    """A recorded run of another length uses the same compiled kernels (field shapes are
+    compile-time constants in Taichi: a new one would compile them again, 5-15 s)."""
+    from tmem.engine import batch
+    from tmem.simulate import run_batch
+
+    sc = scenarios[0]
+    longer = dataclasses.replace(sc, numerics=dataclasses.replace(
+        sc.numerics, passage=sc.numerics.passage + 7.0))
+    run_batch([sc])
+    shapes = set(batch._ENGINES)
+    (r,) = run_batch([longer])
+    assert set(batch._ENGINES) == shapes
+    assert not r.diverged and np.isfinite(r.contact_force).all()
 
 
 THREAD_BATCH = (0, 13, 38, 5, 6, 7, 8, 9, 10, 11)  # probes + others: several lane groups
