@@ -110,6 +110,20 @@ F32 = 2.0 ** -23
 
 
 # ------------------------------------------------------------------------------ tests
+def test_cli_run_recording_without_rerun_every_draws_the_default_frames(tmp_path):
+    """`tmem run --rerun FILE` alone (README's command) runs with frames and draws the
+    default number of 3-D frames (tmem.io.recording.frame_every_for)."""
+    from tmem.simulate import n_recorded
+
+    out, rrd = tmp_path / "out", tmp_path / "case1.rrd"
+    r = runner.invoke(app, ["run", str(CASE1), "--out", str(out), *SET, "--rerun", str(rrd)],
+                      prog_name="tmem")
+    assert r.exit_code == 0, r.output
+    n = n_recorded(load_scenario(CASE1, COARSE)[0])
+    _, _, strips = _temporal(rrd, "/world/rail", "LineStrips3D:strips")
+    assert len(strips) == math.ceil(n / rec_mod.frame_every_for(n)) > 100
+
+
 def test_cli_run_recording_holds_the_simulated_contact_forces(tmp_path, monkeypatch):
     """`tmem run --rerun` writes a file whose contact-force series is bit for bit the
     simulated one (the run's timeseries.parquet), on the `time` and `position_mm`

@@ -318,10 +318,9 @@ def _run_and_write(model, out, overwrite, json_out, rerun_file, rerun_every, spa
     from . import api
     from .io.outdir import OutDirError
 
-    # a recording draws the engine's frames: one per 3-D frame
-    frame_every = None if rerun_file is None else 0
-    if rerun_file is not None and rerun_every is not None:
-        frame_every = rerun_every
+    # a recording draws the engine's frames: one per 3-D frame (--rerun-every, else as many
+    # as tmem.io.recording.frame_every_for allows)
+    frame_every = rerun_every if rerun_file is not None else None
     with (_stdout_to_stderr() if json_out else contextlib.nullcontext()):
         result = api.run(model, frame_every=frame_every, frames=rerun_file is not None)
         try:
