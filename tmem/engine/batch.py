@@ -300,8 +300,9 @@ class _Records:
         self.ring = np.zeros((eng.Bp, eng.nrec1, eng.nch))
         if frame_every:
             n_fr = (max(n_rows) - 1) // frame_every + 1
-            self.frames = tuple(np.zeros((len(insts), n_fr, w)) for w in (eng.n // 2, eng.ns, eng.ns))
-            self.fring = tuple(np.zeros((eng.B, FRAME_RING, w)) for w in (eng.n // 2, eng.ns, eng.ns))
+            widths = (eng.n // 2, eng.ns, eng.ns)  # rail nodes, sleeper and ballast slots
+            self.frames = tuple(np.zeros((len(insts), n_fr, w)) for w in widths)
+            self.fring = tuple(np.zeros((eng.B, FRAME_RING, w)) for w in widths)
         else:
             self.fring = (np.zeros((1, 1, 1)),) * 3
 

@@ -97,8 +97,9 @@ def init(threads: int | None = None, debug: bool | None = None) -> None:
             make_cpu_multithreading_loop=False, offline_cache=True, debug=debug,
             # Taichi's control-flow-graph pass (store forwarding, dead stores) takes about
             # 60 % of the step kernel's compile time, and LLVM does the same work after it:
-            # without it the kernel compiles in 6 s instead of 13-15 s, runs about 5 %
-            # faster, and gives bitwise the same numbers (tools/ab_kernel.py)
+            # without it the kernel compiles in 6 s instead of 13-16 s, runs about 9 %
+            # faster (tools/ab_kernel.py: 1.09, median of 5 rounds) and gives bitwise the same
+            # numbers
             cfg_optimization=False,
             log_level=ti.WARN, **extra,
         )
@@ -297,9 +298,10 @@ class BatchEngine:
     deflections and every sleeper slot's sleeper and ballast displacement, at every
     ``frame_every``-th recorded row; frame f in ring slot f mod nfr; nfr = 0: none). The
     rings are drained between chunks of steps (:meth:`drain`), so that their sizes, which
-    are compile-time constants, do not depend on the length of the run. Lane-vector fields (rail): index [g, p];
-    scalar fields: index [b] with b = LANES g + l. Rail rows are padded by HB zeros at both
-    ends (row p of the matrix is row p + HB of a padded field), so band loops need no tests.
+    are compile-time constants, do not depend on the length of the run. Lane-vector fields
+    (rail): index [g, p]; scalar fields: index [b] with b = LANES g + l. Rail rows are padded
+    by HB zeros at both ends (row p of the matrix is row p + HB of a padded field), so band
+    loops need no tests.
     """
 
     def __init__(self, B, n, ns, nq, nw, nv, nrec, winkler, nfr=0, layer=False, nprof=0):
