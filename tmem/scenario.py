@@ -141,7 +141,7 @@ _NUMERICS_FIELDS = {
     "absorbing_length_m": ("absorbing_length", 6.0),
     "absorbing_rate_per_s": ("absorbing_rate", 15000.0),
     # the inertia of each pad's in-element deflection moving through the elements (tmem.rail,
-    # "Pads moving through the elements"; docs/model.md, "Point forces inside elements"):
+    # "Pads moving through the elements"; docs/model.md, the section of that name):
     # false only to measure what it does
     "in_element_inertia": ("in_element_inertia", True),
 }
