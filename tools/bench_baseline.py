@@ -50,7 +50,8 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from tmem import rail as rl  # noqa: E402
-from tmem.engine.batch import pack  # noqa: E402  (no Taichi: kernels are imported lazily)
+# no Taichi: the kernels are imported lazily
+from tmem.engine.batch import pack, sleeper_phases  # noqa: E402
 from tmem.engine.layout import HB, IPARAMS, LANES, NB, PARAMS  # noqa: E402
 from tmem.instance import (Instance, build_instance, effective_factors,  # noqa: E402
                            newmark_constants, rail_damping_stiffness)
@@ -725,7 +726,7 @@ BENCH_GS_SWEEPS = 2.11
 def op_count(n_dof: int, n_sleepers: float, n_wheels: int, n_dof_vehicle: int,
              layer_rows: int, winkler: bool = False, *, newton_iters: float = BENCH_NEWTON_ITERS,
              gs_sweeps: float = BENCH_GS_SWEEPS, layer_sleepers: float = 0.0,
-             tensionless: float = 0.0, sine: bool = False) -> dict:
+             tensionless: float = 0.0, sine: bool = False, phases: int = 0) -> dict:
     """Floating-point operations and bytes of ONE instance-step of ``BatchEngine.step`` as
     written in tmem/engine/kernels.py (ballasted track, smooth rail unless ``sine``,
     statistics only: no recorded rows, no sleeper entering the segment).
@@ -758,7 +759,9 @@ def op_count(n_dof: int, n_sleepers: float, n_wheels: int, n_dof_vehicle: int,
       (12 x 4 = 48), compliance, pad_force, scatter onto R (4 x 2 = 8); shape_y, compliance
       and pad_force counted by :func:`law_flops` (this version: 62, 73, 13 flops); the
       in-element inertia 50: r 2, taper 7, four cubics 24, momentum 2 + 2, loads 9 + 4
-      (and 6 other: max, min, compare, selects)
+      (and 6 other: max, min, compare, selects). With ``phases`` = q > 0 (a sleeper spacing
+      of p / q elements, tmem.engine.batch.sleeper_phases) z, snap, xi, shape_y, compliance
+      and the four cubics are taken once per phase (q times a step), not once per sleeper
     * vehicle_predict  xdp, x: 6 d; wheel suspension forces (4 per K, C pair): 4 w d
     * contact_setup  s(n+1) 3; per wheel u* 4, delta* 3 (sine: + 4 and a sin)
     * contact_gs  per sweep and wheel: off-diagonal S F 2 (w - 1), c / s 1, 1 / G 1,
@@ -821,9 +824,10 @@ def op_count(n_dof: int, n_sleepers: float, n_wheels: int, n_dof_vehicle: int,
     term("rail_forward", 6 * n, 0)  # its bytes are in rail_rhs (fused loop)
     term("rail_backward", 7 * n, 48 * n)
     term("rail_update", (21 + 2 * w) * n, (72 + 8 * w) * n, other=2 * n)
-    per_sl = 2 + 4 + 4 + 4 + 1 + 2 + shp[0] + 48 + cmp_[0] + pad[0] + 8 + 50
-    term("sleeper_predict", 2 + 3 + 6 + per_sl * m, 272 * m,
-         invariant=(shp[1] + cmp_[1] + pad[1]) * m, other=9 * m)
+    per_xi = 4 + 1 + 2 + shp[0] + cmp_[0] + 24  # what depends on the element coordinate only
+    per_sl = 2 + 4 + 4 + 48 + pad[0] + 8 + 50 - 24 + (0 if phases else per_xi)
+    term("sleeper_predict", 2 + 3 + 6 + per_sl * m + phases * per_xi, 272 * m,
+         invariant=(shp[1] + cmp_[1]) * (phases or m) + pad[1] * m, other=9 * m)
     term("vehicle_predict", 6 * d + 4 * w * d, 40 * d + 16 * w * d + 16 * w)
     term("contact_setup", 3 + 7 * w + (4 * w if sine else 0), 66 * w, trans=w if sine else 0)
     term("contact_gs", S * w * (2 * w + 1) + S * w * I * 16,
@@ -850,7 +854,8 @@ def op_count(n_dof: int, n_sleepers: float, n_wheels: int, n_dof_vehicle: int,
                 terms=t, law_flops=lf,
                 sizes=dict(n_dof=n, n_sleepers=m, n_wheels=w, n_dof_vehicle=d, layer_rows=L,
                            winkler=winkler, newton_iters=I, gs_sweeps=S,
-                           layer_sleepers=layer_sleepers, tensionless=tensionless, sine=sine))
+                           layer_sleepers=layer_sleepers, tensionless=tensionless, sine=sine,
+                           phases=phases))
 
 
 def _segment_means(inst: Instance, steps: int) -> tuple[float, float, float]:
@@ -896,7 +901,8 @@ def op_count_for(sc, steps: int | None = None, measure: bool = True, **override)
                   gs_sweeps=r["gs_sweeps"] / r["steps"])
     mesh = inst.mesh
     kw.update(dict(layer_sleepers=layer_sl, tensionless=tl,
-                   sine=sc.irregularity.kind == "sine"))
+                   sine=sc.irregularity.kind == "sine",
+                   phases=sleeper_phases(sc.track.sleeper_spacing, mesh.h)[1]))
     kw.update(override)
     return op_count(mesh.n_dof, m, inst.vehicle.n_wheels, inst.vehicle.n_dof,
                     2 * (mesh.n_layer + 1) if mesh.n_layer else 0,

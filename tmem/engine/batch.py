@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import time
+from fractions import Fraction
 
 import numpy as np
 from numpy.lib import recfunctions as rfn
@@ -21,7 +22,7 @@ from ..model import GRAVITY
 from ..results import Frames, RunResult
 from ..stability import describe, divergence_bounds
 from .layout import (CONTACT_HERTZ, CONTACT_LINEAR, CONTACT_PRESCRIBED, HB, IIDX, IPARAM_DTYPE,
-                     LANES, PARAM_DTYPE, decode, n_groups)
+                     LANES, MAX_PHASES, PARAM_DTYPE, decode, n_groups)
 
 _ENGINES: dict = {}
 # Sizes of the engine's record rings (compile-time constants, the same for any run length):
@@ -41,11 +42,13 @@ def _engine(shape):
 
 def structure_key(inst: Instance):
     """Instances with equal keys share a kernel batch: same mesh, rail section, wheel
-    layout, track kind and time integration (the Newmark constants are per batch)."""
+    layout, track kind, time integration (the Newmark constants are per batch) and the
+    sleepers' phases on the mesh (sleeper_phases)."""
     num = inst.scenario.numerics
     return (inst.mesh, inst.scenario.track.rail, inst.scenario.track.kind, inst.n_slots,
             inst.vehicle.n_upper, tuple(inst.vehicle.wheel_offsets), inst.vehicle.prescribed,
-            num.dt, num.newmark_gamma, num.newmark_beta)
+            num.dt, num.newmark_gamma, num.newmark_beta,
+            sleeper_phases(inst.scenario.track.sleeper_spacing, inst.mesh.h))
 
 
 def n_recorded_rows(inst: Instance, record: bool = True) -> int:
@@ -53,6 +56,18 @@ def n_recorded_rows(inst: Instance, record: bool = True) -> int:
     if not record:
         return 0
     return (inst.n_total - inst.rec_start) // inst.scenario.numerics.record_every + 1
+
+
+def sleeper_phases(spacing: float, h: float) -> tuple[int, int]:
+    """(p, q) with spacing = p / q elements of length h and q <= MAX_PHASES, the fraction in
+    lowest terms; (0, 0) if there is none (to round-off). Sleeper i = q m + r then lies at
+    element coordinate z_r + m p, z_r that of sleeper r: the pads of a step take q
+    distinct in-element positions."""
+    ratio = Fraction(spacing / h).limit_denominator(MAX_PHASES)
+    p, q = ratio.numerator, ratio.denominator
+    if p <= 0 or abs(spacing * q - p * h) > 1e-12 * spacing:
+        return 0, 0
+    return p, q
 
 
 def pack(inst: Instance) -> tuple[np.void, np.void]:
@@ -98,6 +113,7 @@ def pack(inst: Instance) -> tuple[np.void, np.void]:
         n_total=inst.n_total, diverged=0, frame_every=0,
         irr_n=len(inst.profile[2]) if inst.profile is not None else 0,
     )
+    ivalues["xi_p"], ivalues["xi_q"] = sleeper_phases(tr.sleeper_spacing, inst.mesh.h)
     return par, np.array(tuple(ivalues[k] for k in IPARAM_DTYPE.names), IPARAM_DTYPE)
 
 

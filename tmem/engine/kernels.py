@@ -612,6 +612,20 @@ class BatchEngine:
                 c * (3 * x2 - (2 - phi) * xi - phi / 2))
 
     @ti.func
+    def phase_values(self, xi, h, inv_h, phi, c, EI, kGA, cf):
+        """What a pad at element coordinate xi needs of its element (lane vectors): the
+        shape functions N0..N3, D0..D3 (shape_y), the in-element compliance g, dg
+        (tmem.rail.compliance_terms) and the cubics m1_0, m1_2, n1_0, n1_2 of the inertia of
+        its in-element field (coefficients cf, tmem.rail.local_inertia_deflection)."""
+        N0, N1, N2, N3, D0, D1, D2, D3 = self.shape_y(xi, h, inv_h, phi, c)
+        gl, dgl = compliance(xi, h, EI, kGA)
+        mp = [ti.Vector([cf[k][3]] * LANES) for k in ti.static(range(4))]
+        for kd in ti.static(range(2, -1, -1)):
+            for k in ti.static(range(4)):
+                mp[k] = mp[k] * xi + cf[k][kd]
+        return N0, N1, N2, N3, D0, D1, D2, D3, gl, dgl, mp[0], mp[1], mp[2], mp[3]
+
+    @ti.func
     def layer_rate(self, b, r):
         """Absorbing-layer damping rate alpha(r) [1/s] (tmem.rail.absorbing_rate) at r (a
         lane vector), with instance b's layers. The cube (tmem.rail.layer_profile) by
@@ -810,110 +824,142 @@ class BatchEngine:
         cf = [[self.lic[k, kd] for kd in ti.static(range(4))] for k in ti.static(range(4))]
         s1 = self.group_position(g, n)
         lo, hi, run, LO, HI = self.group_window(g)
-        for i in range(LO, HI + 1):
-            sl = self.slot(i)
-            act = run & (i >= lo) & (i <= hi)
-            vs = self.vs[g, sl]
-            as_ = self.as_[g, sl]
-            vsp = vs + dt * as_
-            ys = self.ys[g, sl] + dt * vs + half * as_
-            yb = self.yb[g, sl] + dt * self.vb[g, sl] + half * self.ab[g, sl]
-            # on a node up to round-off: always the element ahead (tmem.laws.snap_to_nodes)
-            z = snap_to_node((i * Ls - s1 - r_rear) * inv_h)
-            e = ti.min(ti.max(ti.cast(ti.floor(z), ti.i32), 0), n_el - 1)
-            xi = z - e
-            N0, N1, N2, N3, D0, D1, D2, D3 = self.shape_y(xi, h, inv_h, phi_r, cphi)
-            # the inertia of the pad's in-element field moving through the element (tmem.rail,
-            # "Pads moving through the elements"), per unit pad force P (it does not depend on
-            # P, so it is off the critical path): momentum mu_a = -w (V / h) m1_a on the
-            # element's deflection DOFs a = 0, 2, load (N_a - mu_a / dt + w (V / h) V n1_a) P
-            # minus the last step's momentum / dt; w falls to 0 at the clamped ends
-            r = i * Ls - s1
-            depth = ti.max(ti.max(li_rear - r, r - li_front), 0.0)
-            xl = ti.min(depth * inv_li, 1.0)
-            wq = liv * (1.0 - xl * xl * xl)
-            mp = [ti.Vector([cf[k][3]] * LANES) for k in ti.static(range(4))]
-            for kd in ti.static(range(2, -1, -1)):
-                for k in ti.static(range(4)):
-                    mp[k] = mp[k] * xi + cf[k][kd]
-            mu0 = -wq * mp[0]
-            mu2 = -wq * mp[1]
-            K0 = N0 - idt * mu0 + wq * V * mp[2]
-            K2 = N2 - idt * mu2 + wq * V * mp[3]
-            # the last step's momentum: here if the pad was in this element, else on its last
-            # element (the scatter below)
-            mo0 = self.mo0[g, sl]
-            mo2 = self.mo2[g, sl]
-            mel = self.mel[g, sl]
-            same = mel == e
-            # the rail's state at the element's 4 DOFs, gathered per lane (loads only: the
-            # arithmetic is the same instructions for every lane)
-            U0 = ti.Vector([0.0] * LANES)
-            U1 = ti.Vector([0.0] * LANES)
-            U2 = ti.Vector([0.0] * LANES)
-            U3 = ti.Vector([0.0] * LANES)
-            W0 = ti.Vector([0.0] * LANES)
-            W1 = ti.Vector([0.0] * LANES)
-            W2 = ti.Vector([0.0] * LANES)
-            W3 = ti.Vector([0.0] * LANES)
-            A0 = ti.Vector([0.0] * LANES)
-            A1 = ti.Vector([0.0] * LANES)
-            A2 = ti.Vector([0.0] * LANES)
-            A3 = ti.Vector([0.0] * LANES)
-            for l in ti.static(range(LANES)):
-                p0 = 2 * e[l] + HB
-                U0[l] = self.u[g, p0][l]
-                U1[l] = self.u[g, p0 + 1][l]
-                U2[l] = self.u[g, p0 + 2][l]
-                U3[l] = self.u[g, p0 + 3][l]
-                W0[l] = self.v[g, p0][l]
-                W1[l] = self.v[g, p0 + 1][l]
-                W2[l] = self.v[g, p0 + 2][l]
-                W3[l] = self.v[g, p0 + 3][l]
-                A0[l] = self.a[g, p0][l]
-                A1[l] = self.a[g, p0 + 1][l]
-                A2[l] = self.a[g, p0 + 2][l]
-                A3[l] = self.a[g, p0 + 3][l]
-            # Taylor predictor of the rail there
-            V0 = W0 + dt * A0
-            V1 = W1 + dt * A1
-            V2 = W2 + dt * A2
-            V3 = W3 + dt * A3
-            U0 = U0 + dt * W0 + half * A0
-            U1 = U1 + dt * W1 + half * A1
-            U2 = U2 + dt * W2 + half * A2
-            U3 = U3 + dt * W3 + half * A3
-            yr = yr_far + N0 * U0 + N1 * U1 + N2 * U2 + N3 * U3
-            sr = D0 * U0 + D1 * U1 + D2 * U2 + D3 * U3
-            vr = N0 * V0 + N1 * V1 + N2 * V2 + N3 * V3
-            # Eq. 1a/1c at the rail point w = N u - g P (the pad in series with the rail's
-            # in-element compliance g: exact statics; tmem.laws.pad_force)
-            gl, dgl = compliance(xi, h, EI, kGA)
-            P = pad_force(yr, vr, sr, ys, vsp, k1, c1, V, gl, dgl)
-            pt0 = mu0 * P
-            pt2 = mu2 * P
-            F0 = K0 * P + ti.select(same, idt * mo0, 0.0)
-            F1 = N1 * P
-            F2 = K2 * P + ti.select(same, idt * mo2, 0.0)
-            F3 = N3 * P
-            on = act != 0
-            self.mo0[g, sl] = ti.select(on, pt0, mo0)
-            self.mo2[g, sl] = ti.select(on, pt2, mo2)
-            self.mel[g, sl] = ti.select(on, e, mel)
-            self.ys[g, sl] = ti.select(on, ys, self.ys[g, sl])
-            self.yb[g, sl] = ti.select(on, yb, self.yb[g, sl])
-            self.P[g, sl] = ti.select(on, P, self.P[g, sl])
-            for l in ti.static(range(LANES)):
-                if act[l] != 0:
+        # the phases: with a spacing of p / q elements (xi_p, xi_q, the same in every lane of
+        # a batch: batch.structure_key), sleeper i = q m + r is at element coordinate
+        # z_r + m p, z_r that of sleeper r: the sleepers run phase by phase, each phase's
+        # values from the lane's own position alone (a lane's numbers do not depend on its
+        # lane-mates). Without phases (q = 0) each lane evaluates its own sleepers.
+        q = self.ipar[b0, IIDX["xi_q"]]
+        pq = self.ipar[b0, IIDX["xi_p"]]
+        qq = ti.max(q, 1)
+        for rp in range(qq):
+            zr = snap_to_node((rp * Ls - s1 - r_rear) * inv_h)
+            er = ti.cast(ti.floor(zr), ti.i32)
+            phv = self.phase_values(zr - er, h, inv_h, phi_r, cphi, EI, kGA, cf)
+            first = LO + (rp - LO + SLOT_OFFSET * qq) % qq  # the phase's first sleeper >= LO
+            for t in range(ti.max(HI - first + qq, 0) // qq):
+                i = first + t * qq
+                sl = self.slot(i)
+                act = run & (i >= lo) & (i <= hi)
+                vs = self.vs[g, sl]
+                as_ = self.as_[g, sl]
+                vsp = vs + dt * as_
+                ys = self.ys[g, sl] + dt * vs + half * as_
+                yb = self.yb[g, sl] + dt * self.vb[g, sl] + half * self.ab[g, sl]
+                e = er + (i - rp) // qq * pq
+                N0, N1, N2, N3, D0, D1, D2, D3 = (phv[0], phv[1], phv[2], phv[3], phv[4], phv[5],
+                                                  phv[6], phv[7])
+                gl, dgl, m0, m2, n0, n2 = phv[8], phv[9], phv[10], phv[11], phv[12], phv[13]
+                # lanes that evaluate their own sleeper: no phases, or a sleeper of their
+                # window on an end node of the segment (on the front one its element is the
+                # one behind it); outside its window a lane only reads the rail (its results
+                # are not taken)
+                own = ti.cast((e < 0) | (e > n_el - 1), ti.i32) & ti.cast(act != 0, ti.i32)
+                if q == 0:
+                    own = ti.Vector([1] * LANES)
+                e = ti.min(ti.max(e, 0), n_el - 1)
+                if own.sum() > 0:
+                    # on a node up to round-off: always the element ahead
+                    # (tmem.laws.snap_to_nodes)
+                    z = snap_to_node((i * Ls - s1 - r_rear) * inv_h)
+                    eo = ti.min(ti.max(ti.cast(ti.floor(z), ti.i32), 0), n_el - 1)
+                    o = self.phase_values(z - eo, h, inv_h, phi_r, cphi, EI, kGA, cf)
+                    w = own != 0
+                    e = ti.select(w, eo, e)
+                    N0, N1, N2, N3 = (ti.select(w, o[0], N0), ti.select(w, o[1], N1),
+                                      ti.select(w, o[2], N2), ti.select(w, o[3], N3))
+                    D0, D1, D2, D3 = (ti.select(w, o[4], D0), ti.select(w, o[5], D1),
+                                      ti.select(w, o[6], D2), ti.select(w, o[7], D3))
+                    gl, dgl = ti.select(w, o[8], gl), ti.select(w, o[9], dgl)
+                    m0, m2, n0, n2 = (ti.select(w, o[10], m0), ti.select(w, o[11], m2),
+                                      ti.select(w, o[12], n0), ti.select(w, o[13], n2))
+                # the inertia of the pad's in-element field moving through the element
+                # (tmem.rail, "Pads moving through the elements"), per unit pad force P (it
+                # does not depend on P, so it is off the critical path): momentum
+                # mu_a = -w (V / h) m1_a on the element's deflection DOFs a = 0, 2, load
+                # (N_a - mu_a / dt + w (V / h) V n1_a) P minus the last step's momentum / dt;
+                # w falls to 0 at the clamped ends
+                r = i * Ls - s1
+                depth = ti.max(ti.max(li_rear - r, r - li_front), 0.0)
+                xl = ti.min(depth * inv_li, 1.0)
+                wq = liv * (1.0 - xl * xl * xl)
+                mu0 = -wq * m0
+                mu2 = -wq * m2
+                K0 = N0 - idt * mu0 + wq * V * n0
+                K2 = N2 - idt * mu2 + wq * V * n2
+                # the last step's momentum: here if the pad was in this element, else on its
+                # last element (the scatter below)
+                mo0 = self.mo0[g, sl]
+                mo2 = self.mo2[g, sl]
+                mel = self.mel[g, sl]
+                same = mel == e
+                # the rail's state at the element's 4 DOFs, gathered per lane (loads only: the
+                # arithmetic is the same instructions for every lane)
+                U0 = ti.Vector([0.0] * LANES)
+                U1 = ti.Vector([0.0] * LANES)
+                U2 = ti.Vector([0.0] * LANES)
+                U3 = ti.Vector([0.0] * LANES)
+                W0 = ti.Vector([0.0] * LANES)
+                W1 = ti.Vector([0.0] * LANES)
+                W2 = ti.Vector([0.0] * LANES)
+                W3 = ti.Vector([0.0] * LANES)
+                A0 = ti.Vector([0.0] * LANES)
+                A1 = ti.Vector([0.0] * LANES)
+                A2 = ti.Vector([0.0] * LANES)
+                A3 = ti.Vector([0.0] * LANES)
+                for l in ti.static(range(LANES)):
                     p0 = 2 * e[l] + HB
-                    self.R[g, p0][l] = self.R[g, p0][l] - F0[l]
-                    self.R[g, p0 + 1][l] = self.R[g, p0 + 1][l] - F1[l]
-                    self.R[g, p0 + 2][l] = self.R[g, p0 + 2][l] - F2[l]
-                    self.R[g, p0 + 3][l] = self.R[g, p0 + 3][l] - F3[l]
-                    if same[l] == 0:
-                        pe = 2 * mel[l] + HB
-                        self.R[g, pe][l] = self.R[g, pe][l] - idt * mo0[l]
-                        self.R[g, pe + 2][l] = self.R[g, pe + 2][l] - idt * mo2[l]
+                    U0[l] = self.u[g, p0][l]
+                    U1[l] = self.u[g, p0 + 1][l]
+                    U2[l] = self.u[g, p0 + 2][l]
+                    U3[l] = self.u[g, p0 + 3][l]
+                    W0[l] = self.v[g, p0][l]
+                    W1[l] = self.v[g, p0 + 1][l]
+                    W2[l] = self.v[g, p0 + 2][l]
+                    W3[l] = self.v[g, p0 + 3][l]
+                    A0[l] = self.a[g, p0][l]
+                    A1[l] = self.a[g, p0 + 1][l]
+                    A2[l] = self.a[g, p0 + 2][l]
+                    A3[l] = self.a[g, p0 + 3][l]
+                # Taylor predictor of the rail there
+                V0 = W0 + dt * A0
+                V1 = W1 + dt * A1
+                V2 = W2 + dt * A2
+                V3 = W3 + dt * A3
+                U0 = U0 + dt * W0 + half * A0
+                U1 = U1 + dt * W1 + half * A1
+                U2 = U2 + dt * W2 + half * A2
+                U3 = U3 + dt * W3 + half * A3
+                yr = yr_far + N0 * U0 + N1 * U1 + N2 * U2 + N3 * U3
+                sr = D0 * U0 + D1 * U1 + D2 * U2 + D3 * U3
+                vr = N0 * V0 + N1 * V1 + N2 * V2 + N3 * V3
+                # Eq. 1a/1c at the rail point w = N u - g P (the pad in series with the rail's
+                # in-element compliance g: exact statics; tmem.laws.pad_force)
+                P = pad_force(yr, vr, sr, ys, vsp, k1, c1, V, gl, dgl)
+                pt0 = mu0 * P
+                pt2 = mu2 * P
+                F0 = K0 * P + ti.select(same, idt * mo0, 0.0)
+                F1 = N1 * P
+                F2 = K2 * P + ti.select(same, idt * mo2, 0.0)
+                F3 = N3 * P
+                on = act != 0
+                self.mo0[g, sl] = ti.select(on, pt0, mo0)
+                self.mo2[g, sl] = ti.select(on, pt2, mo2)
+                self.mel[g, sl] = ti.select(on, e, mel)
+                self.ys[g, sl] = ti.select(on, ys, self.ys[g, sl])
+                self.yb[g, sl] = ti.select(on, yb, self.yb[g, sl])
+                self.P[g, sl] = ti.select(on, P, self.P[g, sl])
+                for l in ti.static(range(LANES)):
+                    if act[l] != 0:
+                        p0 = 2 * e[l] + HB
+                        self.R[g, p0][l] = self.R[g, p0][l] - F0[l]
+                        self.R[g, p0 + 1][l] = self.R[g, p0 + 1][l] - F1[l]
+                        self.R[g, p0 + 2][l] = self.R[g, p0 + 2][l] - F2[l]
+                        self.R[g, p0 + 3][l] = self.R[g, p0 + 3][l] - F3[l]
+                        if same[l] == 0:
+                            pe = 2 * mel[l] + HB
+                            self.R[g, pe][l] = self.R[g, pe][l] - idt * mo0[l]
+                            self.R[g, pe + 2][l] = self.R[g, pe + 2][l] - idt * mo2[l]
 
     @ti.func
     def group_correct(self, g, n):

@@ -23,12 +23,16 @@ HB = 3  # half bandwidth of the rail matrices
 NB = 2 * HB + 1
 CONTACT_PRESCRIBED, CONTACT_HERTZ, CONTACT_LINEAR = 0, 1, 2
 MAX_WHEELS = 64  # wheels per vehicle a batch accepts (the contact solve loops over them)
+# a sleeper spacing of p / q elements with q <= MAX_PHASES puts the sleepers at q element
+# coordinates only (tmem.engine.batch.sleeper_phases): the kernel evaluates what a pad needs
+# of its element once per phase and step instead of once per sleeper
+MAX_PHASES = 8
 
 PARAMS = ("dt V h phi r_rear r_front Ls k1 c1 k2 c2 k3 c3 kbs cbs ms_inv mb_inv gs gb sw cf "
           "yr_far ys_far yb_far a0 a1 a2 a3 a4 a5 a6 a7 G kH amp lam s_init EI kGA inv_h cphi "
           "lay_len lay_rate lay_pow irr_x0 irr_inv_dx win_lo win_hi li li_len").split()
 IPARAMS = ("contact nvoid n_elem sleepers tensionless rec_start rec_every hi_prev n_total "
-           "diverged frame_every irr_n").split()
+           "diverged frame_every irr_n xi_p xi_q").split()
 PIDX = {k: i for i, k in enumerate(PARAMS)}
 IIDX = {k: i for i, k in enumerate(IPARAMS)}
 PARAM_DTYPE = np.dtype([(k, np.float64) for k in PARAMS])
