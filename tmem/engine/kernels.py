@@ -837,7 +837,10 @@ class BatchEngine:
             er = ti.cast(ti.floor(zr), ti.i32)
             phv = self.phase_values(zr - er, h, inv_h, phi_r, cphi, EI, kGA, cf)
             first = LO + (rp - LO + SLOT_OFFSET * qq) % qq  # the phase's first sleeper >= LO
-            for t in range(ti.max(HI - first + qq, 0) // qq):
+            count = 0  # the phase's sleepers in LO..HI (none in an empty window, LO > HI)
+            if first <= HI:
+                count = (HI - first) // qq + 1
+            for t in range(count):
                 i = first + t * qq
                 sl = self.slot(i)
                 act = run & (i >= lo) & (i <= hi)
