@@ -791,10 +791,10 @@ class BatchEngine:
 
     @ti.func
     def group_predict(self, g, n):
-        """Steps 2-3 for the sleepers of group g, SIMD over its lanes: sleeper by sleeper
-        of the union of the lanes' windows (a lane takes the results only inside its own
-        window), Taylor predictor of sleepers and ballast masses, pad forces from the rail's
-        predicted state (gathered per lane), scattered onto the rail's load per lane."""
+        """Steps 2-3 for the sleepers of group g, SIMD over its lanes: phase by phase, sleeper
+        by sleeper of the union of the lanes' windows (a lane takes the results only inside
+        its own window), Taylor predictor of sleepers and ballast masses, pad forces from the
+        rail's predicted state (gathered per lane), scattered onto the rail's load per lane."""
         b0 = g * LANES
         dt = self.par[b0, PIDX["dt"]]
         half = 0.5 * dt * dt
