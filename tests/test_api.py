@@ -47,8 +47,8 @@ COARSE = {  # as in docs/examples/quickstart.py
 }
 COARSE_SETS = ["numerics.element_length_m=0.5", "numerics.dt_s=4e-5", "numerics.run_in_m=8.0",
                "numerics.length_ahead_m=3.0", "numerics.length_behind_m=3.0"]
-MC = {"numerics.element_length_m": 0.5, "numerics.run_in_m": 12.0}  # the quick start's
-MC_SETS = ["numerics.element_length_m=0.5", "numerics.run_in_m=12.0"]
+MC = {"numerics.element_length_m": 0.5}  # the quick start's
+MC_SETS = ["numerics.element_length_m=0.5"]
 MC_SAMPLES, MC_SEED = 16, 7
 
 runner = CliRunner()

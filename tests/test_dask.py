@@ -32,9 +32,10 @@ from test_montecarlo import MC_FILE, _sets, assert_bitwise_equal  # noqa: E402
 
 N = 12
 # Coarse and short, with the start pinned (the bundled file's numerics may change): the
-# segment's front starts at -5 - 12 + 15 = -2 m, behind sleeper 0; the last wheel reaches
+# segment's front starts at -5 - 0.15 s V + 3 <= -12 m, behind sleeper 0; the last wheel reaches
 # -5 + 28 - 20.5 = 2.5 m, so voids on sleepers 0..2 (clusters up to 4, x = 2.4 m) are crossed.
 COARSE = ["numerics.dt_s=5e-5", "numerics.element_length_m=0.5", "numerics.run_in_m=12",
+          "numerics.run_in_coarse_s=0.1",
           "numerics.passage_m=28", "numerics.start_m=-5", "montecarlo.voids.window=[0,2]"]
 ENSEMBLE = [str(MC_FILE), "--samples", str(N), *_sets(COARSE)]
 OVERRIDES = COARSE + [f"montecarlo.samples={N}"]

@@ -287,6 +287,7 @@ def test_profile_must_cover_the_run_and_is_used_as_measured(tmp_path, scenarios_
 # --------------------------------------------------------------------------- Monte Carlo
 MC_FILE = Path(__file__).resolve().parent.parent / "scenarios" / "montecarlo_default.toml"
 COARSE = ["numerics.dt_s=5e-5", "numerics.element_length_m=0.5", "numerics.run_in_m=12",
+          "numerics.run_in_coarse_s=0.1",
           "numerics.passage_m=28", "montecarlo.voids.window=[0,2]", "montecarlo.paired=true",
           "montecarlo.tensionless_ballast_probability=0.0"]
 
@@ -368,7 +369,7 @@ def test_running_start_removes_the_memory_of_the_start():
 
     root = Path(__file__).resolve().parent.parent
     base, spec, _ = load_montecarlo(root / "scenarios" / "montecarlo_default.toml",
-                                    ["numerics.dt_s=1e-5"])
+                                    ["numerics.dt_s=1e-5", "numerics.run_in_coarse_s=0"])
     scs = [sample_scenario(base, draw_sample(spec, k)) for k in RUN_IN_SAMPLES]
 
     def with_run_in(run_in):

@@ -40,6 +40,7 @@ COARSE = [
     "numerics.dt_s=5e-5",
     "numerics.element_length_m=0.5",
     "numerics.run_in_m=12",
+    "numerics.run_in_coarse_s=0.1",  # 9.7 m at 350 km/h, at the file's 8e-5 s
     "numerics.passage_m=28",
 ]
 WINDOW = "montecarlo.voids.window=[0,2]"
@@ -346,15 +347,17 @@ def test_summary_is_summarize_of_the_samples(ensemble):
 
 
 # ------------------------------------------------------------------------- 7. divergence
-# Found by scanning dt: with dt = 1.8e-4 s the integration blows up at 1000 km/h (already
-# from about 1.7e-4 s) but stays stable at 300 km/h (up to about 1.95e-4 s). The speed is
+# Found by scanning dt: with dt = 1.75e-4 s (just below the explicit part's limit on 0.5 m
+# elements, 1.76e-4 s) the integration blows up at 1000 km/h (from about 1.7e-4 s) but stays
+# stable at 300 km/h (up to about 1.95e-4 s). The speed is
 # the only per-sample input that moves the stability limit, so a two-valued speed table
 # makes some samples diverge and others not, in one kernel batch.
 DIVERGING = [
     str(MC_FILE), "--samples", 8, "--batch", 8,
-    *_sets(["numerics.dt_s=1.8e-4", *COARSE[1:], WINDOW,
+    *_sets(["numerics.dt_s=1.75e-4", *COARSE[1:], WINDOW,
             'montecarlo.speed_kmh={distribution = "table", values = [300.0, 1000.0], '
-            'weights = [0.5, 0.5]}']),
+            'weights = [0.5, 0.5]}',
+            "numerics.run_in_coarse_s=0"]),  # at 1000 km/h 0.1 s would cover 28 m
 ]
 
 

@@ -32,6 +32,7 @@ CASE1 = ROOT / "scenarios" / "paper_4_2_case1.toml"
 MC_FILE = ROOT / "scenarios" / "montecarlo_default.toml"
 COARSE = ["numerics.dt_s=5e-5", "numerics.element_length_m=0.5", "numerics.run_in_m=11",
           "numerics.passage_m=26"]
+MC_COARSE = [*COARSE[:3], "numerics.run_in_coarse_s=0.1"]  # 9.7 m of the 11 m at 350 km/h
 
 runner = CliRunner()
 
@@ -123,7 +124,7 @@ def test_unit_of_reads_the_column_name():
 def mc_out(tmp_path_factory):
     out = tmp_path_factory.mktemp("meta") / "mc"
     _tmem("montecarlo", MC_FILE, "--samples", 4, "--batch-size", 4, "--out", out,
-          *_sets([*COARSE[:3], "numerics.passage_m=28", "montecarlo.voids.window=[0,2]"]))
+          *_sets([*MC_COARSE, "numerics.passage_m=28", "montecarlo.voids.window=[0,2]"]))
     return out
 
 
@@ -141,7 +142,7 @@ def test_samples_follow_the_convention(mc_out):
     assert (meta["samples"], meta["seed"], meta["batch_size"]) == (4, 20261212, 4)
     assert meta["settings"] == {k: run[k] for k in ("samples", "seed", "batch_size", "run_id")}
     base, spec, _ = montecarlo_from_data(meta["scenario"], "<metadata>")
-    base0, spec0, _ = load_montecarlo(MC_FILE, [*COARSE[:3], "numerics.passage_m=28",
+    base0, spec0, _ = load_montecarlo(MC_FILE, [*MC_COARSE, "numerics.passage_m=28",
                                                 "montecarlo.voids.window=[0,2]",
                                                 "montecarlo.samples=4", "montecarlo.batch_size=4"])
     assert (base, spec) == (base0, spec0)

@@ -29,6 +29,7 @@ MC_DEFAULT = REPO_ROOT / "scenarios" / "montecarlo_default.toml"
 COARSE = ["numerics.dt_s=5e-5", "numerics.element_length_m=0.5", "numerics.run_in_m=11",
           "numerics.passage_m=26"]
 SET = [a for kv in COARSE for a in ("--set", kv)]
+MC_SET = [*SET[:6], "--set", "numerics.run_in_coarse_s=0.1"]  # 9.7 m of the 11 m at 350 km/h
 
 runner = CliRunner()
 
@@ -361,7 +362,7 @@ def test_montecarlo_records_the_most_severe_samples(tmp_path):
     sample is in /ensemble/daf on the `sample` timeline."""
     out, rrd = tmp_path / "mc", tmp_path / "mc.rrd"
     r = runner.invoke(app, ["montecarlo", str(MC_DEFAULT), "--samples", "4", "--batch", "4",
-                            "--out", str(out), *SET[:6], "--rerun", str(rrd),
+                            "--out", str(out), *MC_SET, "--rerun", str(rrd),
                             "--rerun-samples", "2", "--rerun-every", "50"], prog_name="tmem")
     assert r.exit_code == 0, r.output
     assert rrd.exists() and rrd.stat().st_size > 0, "no recording written"

@@ -24,6 +24,7 @@ MC_FILE = REPO_ROOT / "scenarios" / "montecarlo_default.toml"
 SMALL = ["numerics.passage_m=26", "numerics.run_in_m=11", "numerics.dt_s=5e-5",
          "numerics.element_length_m=0.5"]
 MC_SMALL = ["numerics.dt_s=5e-5", "numerics.element_length_m=0.5", "numerics.run_in_m=12",
+            "numerics.run_in_coarse_s=0.1",
             "numerics.passage_m=28", "montecarlo.voids.window=[0,2]"]
 runner = CliRunner()
 
@@ -44,10 +45,14 @@ def _error(overrides, path=CASE1) -> ScenarioError:
 
 # ------------------------------------------------------------------ 1. divergence
 @pytest.mark.slow
-def test_known_blow_up_is_flagged_with_step_and_quantity(tmp_path):
+def test_known_blow_up_is_flagged_with_step_and_quantity(tmp_path, monkeypatch):
     """dt = 1.25e-4 s at 349.9 km/h on case 1 blows up (a DAF of 974 was once reported):
     the run exits 3, summary.json has diverged true, a null DAF and the reason, which names
-    the quantity and the step."""
+    the quantity and the step. (Validation now refuses that step, beyond the rail-under-a-pad
+    limit: the check is lifted here to let the blow-up happen.)"""
+    import tmem.stability as stability
+
+    monkeypatch.setattr(stability, "_pad_on_rail_limit", lambda *args: math.inf)
     out = tmp_path / "o"
     r = _tmem("run", CASE1, "--out", out, *_sets(["numerics.dt_s=1.25e-4", "speed_kmh=349.9"]))
     assert r.exit_code == 3, r.output
@@ -73,16 +78,42 @@ def test_divergence_bounds_are_multiples_of_the_static_state():
 
 
 def test_time_step_beyond_the_explicit_limit_is_refused():
-    """A dt beyond the explicit part's stability limit (sleeper on pad and ballast, 0.94 ms
-    on Table 3) is refused naming numerics.dt_s and stating the limit; every dt the bundled
-    scenarios use is below it."""
+    """A dt beyond the explicit part's stability limit is refused naming numerics.dt_s and
+    stating the limit; every dt the bundled scenarios use is below it. On Table 3's track
+    with 0.25 m elements the limit is that of the rail under a pad (about 0.1 ms, the pad
+    damper on half an element's mass); the sleeper on pad and ballast alone allows 0.94 ms.
+    The step of a run-in's coarse part is checked the same way."""
+    from tmem.stability import _explicit_limit
+
     sc, _ = load_scenario(CASE1)
     limit, what = explicit_dt_limit(sc)
-    assert 5e-4 < limit < 2e-3 and "sleeper" in what
+    assert 9e-5 < limit < 1.1e-4 and what == "rail under a pad"
+    tr = sc.track
+    assert 9e-4 < _explicit_limit(tr.m_s, tr.k1 + tr.k2, tr.c1 + tr.c2) < 1e-3
     err = _error([f"numerics.dt_s={limit * 1.01}"])
     assert err.key == "numerics.dt_s" and f"{limit:.3g}" in err.message
+    load_scenario(CASE1, ["numerics.run_in_coarse_s=0.1", "numerics.run_in_coarse_factor=4"])
+    err = _error(["numerics.run_in_coarse_s=0.1", "numerics.run_in_coarse_factor=5"])  # 1e-4 s
+    assert err.key == "numerics.run_in_coarse_factor" and f"{limit:.3g}" in err.message
     for name in ("paper_4_2_case1.toml", "paper_4_2_case4.toml", "sheng_4_1.toml", "winkler.toml"):
         load_scenario(REPO_ROOT / "scenarios" / name)
+
+
+@pytest.mark.parametrize("factor,diverges", [(0.95, False), (1.25, True)])
+def test_the_rail_under_a_pad_limit_is_where_the_engine_blows_up(factor, diverges):
+    """The rail-under-a-pad limit is real, and tight: at 5 km/h (pads linger at the worst
+    point of their elements) case 1 runs at 0.95 times the limit and blows up at 1.25 times
+    it (measured: from 1.08 times). The scenarios are changed past validation, which would
+    refuse the second."""
+    import dataclasses
+
+    from tmem.simulate import run_batch
+
+    sc, _ = load_scenario(CASE1, ["speed_kmh=5", "numerics.run_in_m=0.3", "numerics.start_m=-0.2",
+                                  "numerics.passage_m=1.5", "voids=[]"])
+    limit, _ = explicit_dt_limit(sc)
+    sc = dataclasses.replace(sc, numerics=dataclasses.replace(sc.numerics, dt=factor * limit))
+    assert run_batch([sc], record=False)[0].diverged is diverges
 
 
 def test_all_samples_diverged_exits_3(tmp_path, monkeypatch):

@@ -114,6 +114,7 @@ SPEED_ONLY = {  # one void of fixed shape: only the speed varies between the sam
     "montecarlo.voids.loss": {"distribution": "fixed", "value": 0.0},
     "montecarlo.tensionless_ballast_probability": 0.0,
     "numerics.element_length_m": 0.5, "numerics.run_in_m": 12.0,
+    "numerics.run_in_coarse_s": 0.1,
     "montecarlo.speed_kmh": {"distribution": "uniform", "low": 200.0, "high": 350.0},
     # the default scenario's rail profile, the same realisation in every sample
     "montecarlo.irregularity.realisation": "fixed",

@@ -73,7 +73,9 @@ INSIDE = (0.25, 0.125, 0.0625)
 
 
 def _scenario(track: str, x0: float, h: float, *, speed_kmh: float = 5.0, run_in: float = 0.0,
-              passage: float = 1.2, dt: float = 1.0e-4):
+              passage: float = 1.2, dt: float = 2.0e-5):
+    # dt: below the explicit part's limit on every element length here (2.8e-5 s on 0.0625 m
+    # elements, the rail under a pad); the static tests run no steps
     data = {
         "name": f"static_{track}",
         "speed_kmh": speed_kmh,

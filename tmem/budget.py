@@ -38,6 +38,8 @@ def estimate(sc: Scenario) -> Needs:
     num = sc.numerics
     veh = vehicle_system(sc.vehicle)
     steps = (num.run_in + num.passage) / sc.step_length  # unrounded: may be huge
+    if sc.coarse_run_in:  # fewer steps: the coarse part's distance at its longer step
+        steps += sc.coarse_steps - sc.coarse_length / sc.step_length
     rows = sc.passage_steps / num.record_every + 1.0
     nw, nq = veh.n_wheels, veh.n_upper
     nv = _pow2(max(len(sc.voids), 8))

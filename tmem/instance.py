@@ -62,9 +62,27 @@ class Instance:
     def dt(self) -> float:
         return self.scenario.numerics.dt
 
+    def time(self, step: np.ndarray | int) -> np.ndarray | float:
+        """[s] after ``step`` steps: the run-in's steps of run_in_dt, then steps of dt."""
+        sc = self.scenario
+        step = np.asarray(step)
+        if not sc.coarse_run_in:
+            return step * self.dt
+        n_c = sc.coarse_steps
+        return np.where(step <= n_c, step * sc.run_in_dt, n_c * sc.run_in_dt + (step - n_c) * self.dt)
+
     def position(self, step: np.ndarray | int) -> np.ndarray | float:
         """Front-wheel x [m] after ``step`` steps."""
-        return self.s_init + self.speed * (np.asarray(step) * self.dt)
+        return self.s_init + self.speed * self.time(step)
+
+    def phase_origin(self, dt: float) -> float:
+        """s_init of the steps of ``dt``: x = phase_origin(dt) + V n dt after step n (the
+        kernel's positions). The run-in's coarse steps start from s_init; the steps of dt
+        after them continue from x(n_c)."""
+        sc = self.scenario
+        if not sc.coarse_run_in or dt == sc.run_in_dt:
+            return self.s_init
+        return self.s_init + self.speed * (sc.coarse_steps * (sc.run_in_dt - dt))
 
     def roughness(self, x: np.ndarray) -> np.ndarray:
         """Rail profile z [m] at track positions x [m] (tmem.laws)."""
@@ -401,13 +419,16 @@ def rail_damping_stiffness(inst: Instance) -> tuple[np.ndarray, np.ndarray]:
     return inst.bands.damping(inst.speed, cf), inst.bands.stiffness(inst.speed, kf, cf)
 
 
-def effective_factors(insts: list[Instance]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def effective_factors(insts: list[Instance], dt: float | None = None
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For instances sharing mesh, rail and wheel layout: LU of each Newmark effective rail
     matrix (fixed DOFs constrained), shape (B, n, 7); the unit-contact-force responses Z,
     shape (B, n_wheels, n_dof); the contact compliance S, shape (B, n_wheels, n_wheels): the
-    compression change of wheel j per unit force at wheel k, rail plus wheel inertia."""
+    compression change of wheel j per unit force at wheel k, rail plus wheel inertia. At the
+    time step ``dt`` (default: each instance's numerics.dt)."""
     first = insts[0]
-    cs = [newmark_constants(i.scenario.numerics.dt, i.scenario.numerics.newmark_gamma,
+    cs = [newmark_constants(i.scenario.numerics.dt if dt is None else dt,
+                            i.scenario.numerics.newmark_gamma,
                             i.scenario.numerics.newmark_beta) for i in insts]
     if all(i.bands is first.bands for i in insts):  # one rail: the stack at once
         col = lambda xs: np.array(xs, dtype=float)[:, None, None]  # noqa: E731

@@ -180,7 +180,10 @@ class Numerics:
     """Discretisation and run length.
 
     The front wheel starts at ``x = start - run_in``, drives ``run_in`` (not recorded, the
-    start transient dies out) and then ``passage`` (recorded). The truncated rail spans
+    start transient dies out) and then ``passage`` (recorded). With ``run_in_coarse > 0``
+    the run-in's first ``run_in_coarse`` seconds take steps of ``run_in_factor`` dt: a
+    time, the same at every speed, so that the instances of a batch change step together;
+    the rest of the run-in and the passage take steps of ``dt``. The truncated rail spans
     ``length_ahead`` in front of the front wheel and ``length_behind`` behind the last one,
     and beyond each of its ends an absorbing layer of ``absorbing_length`` whose damping rate
     rises to ``absorbing_rate`` at the clamped ends (``tmem.rail``).
@@ -191,6 +194,8 @@ class Numerics:
     length_ahead: float = 15.0  # [m]
     length_behind: float = 15.0  # [m]
     run_in: float = 15.0  # [m]
+    run_in_coarse: float = 0.0  # [s] of the run-in at steps of run_in_factor dt; 0: none
+    run_in_factor: int = 1  # the coarse part's step, in steps of dt (1: no coarse part)
     start: float = -5.0  # [m], front-wheel x where recording begins
     passage: float = 30.0  # [m]
     record_every: int = 1  # record one step in this many
@@ -228,12 +233,45 @@ class Scenario:
         return self.numerics.passage / self.step_length
 
     @property
-    def n_steps(self) -> int:
-        """Steps of the whole run (run-in and passage)."""
+    def run_in_dt(self) -> float:
+        """[s] the step of the run-in's coarse part: run_in_factor dt if it has one, else
+        dt."""
         num = self.numerics
-        return int(round((num.run_in + num.passage) / self.step_length))
+        return num.run_in_factor * num.dt if num.run_in_coarse > 0 else num.dt
+
+    @property
+    def coarse_steps(self) -> int:
+        """Steps of run_in_dt that the run starts with (0: every step is dt)."""
+        num = self.numerics
+        if num.run_in_coarse <= 0 or num.run_in_factor <= 1:
+            return 0
+        return max(1, int(round(num.run_in_coarse / self.run_in_dt)))
+
+    @property
+    def coarse_run_in(self) -> bool:
+        """The run starts with steps of another length than dt (a change of step after
+        coarse_steps)."""
+        return self.coarse_steps > 0
+
+    @property
+    def coarse_length(self) -> float:
+        """[m] the front wheel drives in the run-in's coarse part."""
+        return self.speed * (self.coarse_steps * self.run_in_dt)
 
     @property
     def first_recorded_step(self) -> int:
         """The step after which the passage starts (statistics and the first recorded row)."""
-        return max(1, int(round(self.numerics.run_in / self.step_length)))
+        num = self.numerics
+        if not self.coarse_run_in:
+            return max(1, int(round(num.run_in / self.step_length)))
+        rest = num.run_in - self.coarse_length  # the run-in's part at dt
+        return self.coarse_steps + max(1, int(round(rest / self.step_length)))
+
+    @property
+    def n_steps(self) -> int:
+        """Steps of the whole run (run-in and passage)."""
+        num = self.numerics
+        if not self.coarse_run_in:
+            return int(round((num.run_in + num.passage) / self.step_length))
+        rest = num.run_in - self.coarse_length
+        return self.coarse_steps + int(round((rest + num.passage) / self.step_length))

@@ -334,6 +334,20 @@ def element_matrices(rail: Rail, h: float) -> ElementMatrices:
     )
 
 
+def apparent_mass(rail: Rail, h: float, n_elem: int = 24, points: int = 11) -> float:
+    """[kg] the smallest mass that a point force on the rail meets at once: min over the
+    points of an element of 1 / (Ny^T M^-1 Ny), M the consistent mass of a uniform mesh of
+    elements of length h (``n_elem`` elements, the element in the middle: far enough from
+    the ends to stand for an unbounded rail). It is what an explicit pad spring and damper
+    act on (tmem.stability.explicit_dt_limit): about 0.53 rho_A h, at a node."""
+    em = element_matrices(rail, h)
+    Mi = np.linalg.inv(band_to_dense(assemble_band(em.M, n_elem)))
+    d = 2 * (n_elem // 2)
+    block = Mi[d : d + 4, d : d + 4]
+    ny, _, _, _ = shape_functions(np.linspace(0.0, 1.0, points), h, em.phi)
+    return float(1.0 / np.max(np.einsum("qi,ij,qj->q", ny, block, ny)))
+
+
 def assemble_band(elem: np.ndarray, n_elem: int) -> np.ndarray:
     """Assemble identical 4x4 element matrices on a uniform mesh into band storage (n_dof, 7)."""
     n_dof = 2 * (n_elem + 1)

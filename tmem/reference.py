@@ -43,7 +43,7 @@ class _Reference:
         self.inst = inst
         sc, tr = inst.scenario, inst.scenario.track
         self.tr = tr
-        self.c = newmark_constants(sc.numerics.dt, gamma, beta)
+        self.gamma, self.beta = gamma, beta
         self.tol, self.max_newton = tol, max_newton
         n, ns, veh = inst.mesh.n_dof, inst.n_slots, inst.vehicle
         self.n, self.ns, self.nq, self.nw = n, ns, veh.n_upper, veh.n_wheels
@@ -62,9 +62,7 @@ class _Reference:
         C[v0:, v0:] = veh.C
         K[v0:, v0:] = veh.K
         self.M0, self.C0, self.K0 = M.tocsr(), C.tocsr(), K.tocsr()
-        self.J0 = (self.c["a0"] * self.M0 + self.c["a1"] * self.C0 + self.K0).tocsr()
-        j0 = self.J0.tocoo()
-        self.j0 = (j0.row, j0.col, j0.data)  # the Jacobian's constant part, as triplets
+        self.set_step(sc.run_in_dt)  # the run-in's first step; run() changes to dt
         self.sw = tr.self_weight
         self.f0 = np.zeros(N)
         if tr.kind != "winkler" and tr.self_weight:
@@ -81,11 +79,19 @@ class _Reference:
         self.pt_new = np.zeros(N)
         self.idt = 0.0
 
+    def set_step(self, dt: float) -> None:
+        """Newmark constants and the Jacobian's constant part at time step dt."""
+        self.dt = dt
+        self.c = newmark_constants(dt, self.gamma, self.beta)
+        self.J0 = (self.c["a0"] * self.M0 + self.c["a1"] * self.C0 + self.K0).tocsr()
+        j0 = self.J0.tocoo()
+        self.j0 = (j0.row, j0.col, j0.data)  # as triplets
+
     def _slot(self, i) -> int:
         return int(slot_of(i, self.ns))
 
     def run(self, max_steps):
-        inst, c, tr = self.inst, self.c, self.tr
+        inst, tr = self.inst, self.tr
         n, ns, nw, nq, N = self.n, self.ns, self.nw, self.nq, self.N
         iS, iB, iV = self.iS, self.iB, self.iV
         x = np.zeros(N)
@@ -107,6 +113,11 @@ class _Reference:
         F = inst.F0.copy()
         t0 = time.perf_counter()
         for step in range(n_total):
+            if step == inst.scenario.coarse_steps and self.dt != inst.dt:  # a coarse part's end
+                self.set_step(inst.dt)
+            c, dt = self.c, self.dt
+            if step > 0:  # the momentum's rate over this step (0 on the first)
+                self.idt = 1.0 / dt
             s1 = inst.position(step + 1)
             if tr.has_sleepers:
                 lo, hi = sleepers_in_segment(s1, tr.sleeper_spacing, inst.mesh.r_rear,
@@ -119,7 +130,7 @@ class _Reference:
             else:
                 lo, hi = 0, -1
             xn, vn, an = x.copy(), v.copy(), a.copy()
-            xp = xn + inst.dt * vn + inst.dt ** 2 * (0.5 - 1.0 / (c["a0"] * inst.dt ** 2)) * an
+            xp = xn + dt * vn + dt ** 2 * (0.5 - 1.0 / (c["a0"] * dt ** 2)) * an
             xk = xp.copy()
             ok = False
             for _it in range(self.max_newton):
@@ -137,7 +148,7 @@ class _Reference:
             vk = vn + c["a6"] * an + c["a7"] * ak
             F, _ = self.contact(xk, s1)
             # the momentum at the last Newton iterate (within the tolerance of the converged)
-            self.pt_old, self.idt = self.pt_new.copy(), 1.0 / inst.dt
+            self.pt_old = self.pt_new.copy()
             x, v, a = xk, vk, ak
             if not ok and not np.all(np.isfinite(x)):
                 diverged = True
@@ -165,7 +176,7 @@ class _Reference:
         wall = time.perf_counter() - t0
         rows = inst.rec_start + np.arange(nrec) * every
         return RunResult(
-            scenario=inst.scenario, t=rows * inst.dt, position=inst.position(rows),
+            scenario=inst.scenario, t=inst.time(rows), position=inst.position(rows),
             **decode(hist, nw, nv, nq, nv),
             static_wheel_load=inst.vehicle.static_loads.copy(), max_contact_force=fmax,
             min_contact_force=fmin, max_rail_deflection=dmax,

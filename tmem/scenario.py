@@ -128,6 +128,12 @@ _NUMERICS_FIELDS = {
     "length_ahead_m": ("length_ahead", 15.0),
     "length_behind_m": ("length_behind", 15.0),
     "run_in_m": ("run_in", 15.0),
+    # the run-in's first run_in_coarse_s seconds at steps of run_in_coarse_factor dt_s (0:
+    # none; a whole number of steps of dt, so that the passage keeps its grid of steps): the
+    # run-in only has to let the start transient die out, and a coarser step does that as
+    # well; a time, because a batch changes its step at one step for all its instances
+    "run_in_coarse_s": ("run_in_coarse", 0.0),
+    "run_in_coarse_factor": ("run_in_factor", 1),
     "start_m": ("start", -5.0),
     "passage_m": ("passage", 30.0),
     "record_every": ("record_every", 1),
@@ -218,6 +224,8 @@ RANGES: dict[str, tuple[float, float]] = {
     "numerics.length_ahead_m": (1.0, 500.0),
     "numerics.length_behind_m": (1.0, 500.0),
     "numerics.run_in_m": (0.0, 1e4),
+    "numerics.run_in_coarse_s": (0.0, 1e3),
+    "numerics.run_in_coarse_factor": (1, 100),  # also below the explicit part's limit
     "numerics.start_m": (-1e5, 1e5),
     "numerics.passage_m": (1e-3, 1e5),
     "numerics.record_every": (1, 10**9),
@@ -453,8 +461,15 @@ def _read_numerics(table: _Table) -> tuple[Numerics, dict]:
     for name, (field_name, default) in _NUMERICS_FIELDS.items():
         if name == "record_every":
             fields[field_name] = table.integer(name, default, minimum=1)
-        elif name == "run_in_m":
+        elif name in ("run_in_m", "run_in_coarse_s"):
             fields[field_name] = table.number(name, default, non_negative)
+        elif name == "run_in_coarse_factor":  # used when run_in_coarse_s > 0
+            if name in table.data and "run_in_coarse_s" not in table.data:
+                raise table.fail(table.key(name),
+                                 "run_in_coarse_factor sets the step of the run-in's coarse part: "
+                                 "give its duration too, numerics.run_in_coarse_s (a time: a batch "
+                                 "changes its step at one step for all its instances)")
+            fields[field_name] = table.integer(name, default, minimum=1)
         elif name == "start_m":
             fields[field_name] = table.number(name, default, any_value)
         elif name in ("absorbing_length_m", "absorbing_rate_per_s"):
@@ -609,6 +624,23 @@ def _cross_check(sc: Scenario, speed_key: str, fail, data: dict) -> None:
             _written(data, fail, "numerics.dt_s", *_SUBSYSTEM_KEYS.get(subsystem, ())),
             f"dt_s = {num.dt:g} s is beyond the stability limit {dt_max:.3g} s of the explicit "
             f"part of the scheme (set by the {subsystem}): use numerics.dt_s <= {dt_max:.3g}",
+        )
+    if sc.coarse_run_in and sc.coarse_length >= num.run_in - sc.step_length:
+        raise fail(
+            _written(data, fail, "numerics.run_in_coarse_s", "numerics.run_in_m", speed_key),
+            f"the run-in's coarse part ({sc.coarse_steps} steps of {sc.run_in_dt:g} s) covers "
+            f"{sc.coarse_length:.4g} m at {sc.speed * 3.6:.4g} km/h, not less than run_in_m = "
+            f"{num.run_in:g} m: shorten numerics.run_in_coarse_s (at most "
+            f"{num.run_in / sc.speed:.3g} s at this speed) or lengthen numerics.run_in_m",
+        )
+    if sc.coarse_run_in and sc.run_in_dt > dt_max:
+        raise fail(
+            _written(data, fail, "numerics.run_in_coarse_factor", "numerics.dt_s",
+                     *_SUBSYSTEM_KEYS.get(subsystem, ())),
+            f"the run-in's coarse step, run_in_coarse_factor {num.run_in_factor} x dt_s = "
+            f"{sc.run_in_dt:g} s, is beyond the stability limit {dt_max:.3g} s of the explicit "
+            f"part of the scheme (set by the {subsystem}): use numerics.run_in_coarse_factor <= "
+            f"{max(1, int(dt_max / num.dt))}",
         )
 
     from .budget import check_budget

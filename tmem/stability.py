@@ -68,11 +68,12 @@ def divergence_bounds(inst) -> tuple[float, float, np.ndarray]:
     return force, track, xlim
 
 
-def describe(code: int, step: int, value: float, dt: float) -> str:
-    """The reason a diverged instance gives: what left its bound, when, with which value."""
+def describe(code: int, step: int, value: float, t: float) -> str:
+    """The reason a diverged instance gives: what left its bound, when (step and time t [s]),
+    with which value."""
     what = QUANTITIES.get(int(code), f"quantity {code}")
     shown = "non-finite" if not math.isfinite(value) else f"{value:.4g} {_UNITS.get(int(code), '')}".strip()
-    return f"{what} out of bounds ({shown}) at step {step} (t = {step * dt:.6g} s)"
+    return f"{what} out of bounds ({shown}) at step {step} (t = {t:.6g} s)"
 
 
 def _explicit_limit(mass: float, stiffness: float, damping: float) -> float:
@@ -87,6 +88,36 @@ def _explicit_limit(mass: float, stiffness: float, damping: float) -> float:
     return 2.0 / w * (math.sqrt(1.0 + z * z) - z)
 
 
+def _pad_on_rail_limit(mass: float, stiffness: float, damping: float, gamma: float,
+                       beta: float) -> float:
+    """Largest stable step [s] of the rail's implicit Newmark step (gamma, beta) under a pad
+    whose spring and damper act explicitly, on the rail's Taylor predictor u + dt v +
+    dt^2/2 a, v + dt a (tmem.engine step 3), for a rail point of ``mass`` on a held sleeper:
+    the spectral radius of the one-DOF step's amplification matrix stays <= 1 below it.
+    More restrictive than central differences' limit (_explicit_limit) for the same mass:
+    the damper acts at the predicted velocity v + dt a."""
+    def radius(dt: float) -> float:
+        # state (u, v, a) -> the pad force on the predictor -> m a' = -P -> Newmark u', v'
+        p = np.array([stiffness, stiffness * dt + damping,
+                      0.5 * stiffness * dt * dt + damping * dt]) / mass
+        a1 = -p
+        u1 = np.array([1.0, dt, (0.5 - beta) * dt * dt]) + beta * dt * dt * a1
+        v1 = np.array([0.0, 1.0, (1.0 - gamma) * dt]) + gamma * dt * a1
+        return float(np.max(np.abs(np.linalg.eigvals(np.array([u1, v1, a1])))))
+
+    if mass <= 0.0 or (stiffness <= 0.0 and damping <= 0.0):
+        return math.inf
+    lo, hi = 1e-9, 1e-9  # the first unstable step on a grid of ratio 1.25, then bisection
+    while radius(hi) <= 1.0 + 1e-12:
+        lo, hi = hi, hi * 1.25
+        if hi > 1.0:
+            return math.inf
+    for _ in range(40):
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if radius(mid) <= 1.0 + 1e-12 else (lo, mid)
+    return lo
+
+
 def explicit_dt_limit(sc: Scenario) -> tuple[float, str]:
     """Stability limit [s] of the explicit part and the sub-system that sets it.
 
@@ -95,15 +126,24 @@ def explicit_dt_limit(sc: Scenario) -> tuple[float, str]:
     subgrade and twice the shear coupling on each side (Eq. 1d: 2 y_b - y_l - y_r, the
     highest mode alternates), the upper vehicle DOFs on their suspensions, the wheel on its
     primary suspension and the Hertz spring linearised at the static load,
-    dF/d delta = 3/2 F^(1/3) / G.
+    dF/d delta = 3/2 F^(1/3) / G. And the rail under a pad: the pad acts on the rail
+    explicitly, on the rail's apparent mass at a node (tmem.rail.apparent_mass, about half
+    an element's mass: the limit shrinks with the element), by _pad_on_rail_limit. On the
+    section 4.2 track with 0.25 m elements that is the tightest, 9.9e-5 s; measured: a run
+    at 320 km/h diverged from 1.24e-4 s (a moving pad is at the worst point of an element
+    for a few steps at a time), 1.17e-4 s at 50 km/h.
     """
+    from .rail import apparent_mass
     from .vehicle import vehicle_system
 
-    tr = sc.track
+    tr, num = sc.track, sc.numerics
     cases: list[tuple[float, str]] = []
     if tr.has_sleepers:
         cases.append((_explicit_limit(tr.m_s, tr.k1 + tr.k2, tr.c1 + tr.c2),
                       "sleeper on pad and ballast"))
+        m_rail = apparent_mass(tr.rail, num.element_length)
+        cases.append((_pad_on_rail_limit(m_rail, tr.k1, tr.c1, num.newmark_gamma,
+                                         num.newmark_beta), "rail under a pad"))
     if tr.has_ballast_mass:
         cases.append((_explicit_limit(tr.m_b, tr.k2 + tr.k3 + 4.0 * tr.k_bs,
                                       tr.c2 + tr.c3 + 4.0 * tr.c_bs),

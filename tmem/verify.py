@@ -126,7 +126,8 @@ def static_checks() -> list[Check]:
         return scenario_from_dict({
             "name": "verify_static", "speed_kmh": 5.0, "track": TABLE3_TRACK,
             "vehicle": {"kind": "load", "static_load_N": load},
-            "numerics": {"dt_s": 1e-4, "element_length_m": h, "length_ahead_m": 30.0,
+            # (the static state only: no step is run; dt below the explicit part's limit)
+            "numerics": {"dt_s": 2e-5, "element_length_m": h, "length_ahead_m": 30.0,
                          "length_behind_m": 30.0, "run_in_m": 0.0, "start_m": x0,
                          "passage_m": 1.2},
         })[0]

@@ -40,6 +40,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 COARSE = ["numerics.dt_s=5e-5", "numerics.element_length_m=0.5", "numerics.run_in_m=12",
+          "numerics.run_in_coarse_s=0.1",
           "numerics.passage_m=28", "numerics.start_m=-5", "montecarlo.voids.window=[0,2]"]
 CONFIGS = [  # (label, extra CLI arguments, TMEM_THREADS, workers running batches)
     ("dask, 1 worker x 1 thread", ["--local-workers", "1"], "1", 1),

@@ -8,7 +8,8 @@ scheme converges at first order in dt (tests/test_convergence.py), so the dt -> 
 statistic P is estimated as 2 P(dt_f / 2) - P(dt_f) (Richardson). Printed per dt: the largest
 and the mean relative error over the samples, and whether the largest is within ``--tol``;
 then the largest dt that is. The run-in can be checked the same way (``--run-in``: the error
-of the peak against the bundled run-in, at the bundled dt), and so can the element length
+of the peak against twice the longest run-in given, at the bundled dt; ``--run-in-factor``:
+the step of the run-in's coarse part against all of it at dt), and so can the element length
 (``--element``: the error against the smallest element given, at dt_f). ``--converged DT H``
 compares the bundled numerics with a fine step DT and element H on the samples: each
 sample's error and that of the ensemble's quantiles (what a Monte Carlo reports).
@@ -17,6 +18,7 @@ sample's error and that of the ensemble's quantiles (what a Monte Carlo reports)
     python tools/dt_choice.py scenarios/montecarlo_default.toml --samples 32 \\
         --dt 8e-5 6.67e-5 5e-5 4e-5 --fine 1e-5
     python tools/dt_choice.py scenarios/montecarlo_default.toml --run-in 6 9 12 15
+    python tools/dt_choice.py --samples 64 --run-in-factor 2
     python tools/dt_choice.py --samples 16 --element 0.05 0.1 0.125 0.25 0.5 --fine 5e-6
     python tools/dt_choice.py --samples 128 --converged 1e-5 0.05
 """
@@ -47,6 +49,11 @@ def samples(path: str, n: int, overrides=()) -> list:
 
 
 def with_numerics(scs: list, **changes) -> list:
+    """The scenarios with numerics changed. A change of dt or of the element runs all of the
+    run-in at dt too (no coarse part): a reference, or a scan of the passage's numerics, is
+    then not limited by the run-in's coarse step (nor by its stability on small elements)."""
+    if "dt" in changes or "element_length" in changes:
+        changes["run_in_coarse"] = 0.0
     return [dataclasses.replace(s, numerics=dataclasses.replace(s.numerics, **changes))
             for s in scs]
 
@@ -65,7 +72,11 @@ def main() -> None:
     ap.add_argument("--fine", type=float, default=1e-5, help="dt_f (dt_f / 2 is run too)")
     ap.add_argument("--tol", type=float, default=1e-3)
     ap.add_argument("--run-in", type=float, nargs="*", default=None, metavar="M",
-                    help="instead: the peak's change with the run-in [m] at the bundled dt")
+                    help="instead: the peak's change with the run-in [m] at the bundled dt "
+                         "(all of it at dt)")
+    ap.add_argument("--run-in-factor", type=int, nargs="*", default=None, metavar="K",
+                    help="instead: the peak's change with the step (K dt) of the run-in's "
+                         "coarse part (numerics.run_in_coarse_s), against all of it at dt")
     ap.add_argument("--element", type=float, nargs="*", default=None, metavar="M",
                     help="instead: the peak's change with the element length [m] at dt_f, "
                          "against the smallest given")
@@ -75,15 +86,31 @@ def main() -> None:
     args = ap.parse_args()
     scs = samples(args.scenario, args.samples, args.set)
     t0 = time.perf_counter()
+    if args.run_in_factor is not None:
+        num = scs[0].numerics
+        if num.run_in_coarse <= 0:
+            raise SystemExit("--run-in-factor needs a scenario with numerics.run_in_coarse_s")
+        ref = peaks(with_numerics(scs, run_in_coarse=0.0))
+        print(f"{args.samples} samples of {args.scenario}, dt {num.dt:g} s, run-in "
+              f"{num.run_in:g} m, its first {num.run_in_coarse:g} s coarse; reference: all "
+              "of it at dt")
+        print(f"{'coarse step':>13} {'max err':>9} {'mean err':>9} {'near voids max':>15}")
+        for k in sorted(args.run_in_factor):
+            p = peaks(with_numerics(scs, run_in_factor=k))
+            err = np.abs(p / ref - 1)
+            print(f"{f'{k} dt':>13} {100 * np.nanmax(err[:, 0]):>8.4f}% {100 * np.nanmean(err[:, 0]):>8.4f}% "
+                  f"{100 * np.nanmax(err[:, 1]):>14.4f}%")
+        print(f"({time.perf_counter() - t0:.0f} s)")
+        return
     if args.run_in is not None:
         ref_in = max(args.run_in) * 2
         # the passage starts at the same place whatever the run-in: only the start moves back
-        ref = peaks(with_numerics(scs, run_in=ref_in))
+        ref = peaks(with_numerics(scs, run_in=ref_in, run_in_coarse=0.0))
         print(f"{args.samples} samples of {args.scenario}, dt {scs[0].numerics.dt:g} s; "
               f"reference run-in {ref_in:g} m")
         print(f"{'run-in [m]':>10} {'max err':>9} {'mean err':>9} {'near voids max':>15}")
         for L in sorted(args.run_in):
-            p = peaks(with_numerics(scs, run_in=L))
+            p = peaks(with_numerics(scs, run_in=L, run_in_coarse=0.0))
             err = np.abs(p / ref - 1)
             print(f"{L:>10g} {100 * np.nanmax(err[:, 0]):>8.4f}% {100 * np.nanmean(err[:, 0]):>8.4f}% "
                   f"{100 * np.nanmax(err[:, 1]):>14.4f}%")

@@ -61,8 +61,7 @@ print(series[["t_s", "position_m", "contact_force_N_w1", "contact_force_N_w4"]].
 # A sample depends only on the seed and its id: the same call gives the same samples.
 
 # %%
-mc = tmem.montecarlo(samples=16, seed=7, **{"numerics.element_length_m": 0.5,
-                                            "numerics.run_in_m": 12.0})
+mc = tmem.montecarlo(samples=16, seed=7, **{"numerics.element_length_m": 0.5})
 samples = mc.samples  # one row per sample: the columns of samples.parquet
 ok = samples[samples["status"] == "ok"]
 print(f"{len(ok)} of {len(samples)} samples; mean DAF {mc.summary['mean']:.4f}")

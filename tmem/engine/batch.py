@@ -42,13 +42,16 @@ def _engine(shape):
 
 def structure_key(inst: Instance):
     """Instances with equal keys share a kernel batch: same mesh, rail section, wheel
-    layout, track kind, time integration (the Newmark constants are per batch) and the
-    sleepers' phases on the mesh (sleeper_phases)."""
-    num = inst.scenario.numerics
-    return (inst.mesh, inst.scenario.track.rail, inst.scenario.track.kind, inst.n_slots,
+    layout, track kind, time integration (the Newmark constants are per batch; a run-in at
+    another step changes it at the same step for the whole batch) and the sleepers' phases
+    on the mesh (sleeper_phases)."""
+    sc = inst.scenario
+    num = sc.numerics
+    run_in = (sc.run_in_dt, sc.coarse_steps) if sc.coarse_run_in else None
+    return (inst.mesh, sc.track.rail, sc.track.kind, inst.n_slots,
             inst.vehicle.n_upper, tuple(inst.vehicle.wheel_offsets), inst.vehicle.prescribed,
-            num.dt, num.newmark_gamma, num.newmark_beta,
-            sleeper_phases(inst.scenario.track.sleeper_spacing, inst.mesh.h))
+            num.dt, num.newmark_gamma, num.newmark_beta, run_in,
+            sleeper_phases(sc.track.sleeper_spacing, inst.mesh.h))
 
 
 def n_recorded_rows(inst: Instance, record: bool = True) -> int:
@@ -70,16 +73,17 @@ def sleeper_phases(spacing: float, h: float) -> tuple[int, int]:
     return p, q
 
 
-def pack(inst: Instance) -> tuple[np.void, np.void]:
-    """The kernel's parameters of one instance: (float row of PARAM_DTYPE, integer row of
-    IPARAM_DTYPE)."""
+def pack(inst: Instance, dt: float | None = None) -> tuple[np.void, np.void]:
+    """The kernel's parameters of one instance for its steps of ``dt`` (default: the
+    run-in's): (float row of PARAM_DTYPE, integer row of IPARAM_DTYPE)."""
     sc, tr, num = inst.scenario, inst.scenario.track, inst.scenario.numerics
-    c = newmark_constants(num.dt, num.newmark_gamma, num.newmark_beta)
+    dt = sc.run_in_dt if dt is None else dt
+    c = newmark_constants(dt, num.newmark_gamma, num.newmark_beta)
     sw = 1.0 if tr.self_weight else 0.0
     ballasted = tr.kind == "ballasted"
     irr = sc.irregularity
     values = dict(
-        dt=num.dt, V=inst.speed, h=inst.mesh.h, phi=inst.bands.phi, r_rear=inst.mesh.r_rear,
+        dt=dt, V=inst.speed, h=inst.mesh.h, phi=inst.bands.phi, r_rear=inst.mesh.r_rear,
         r_front=inst.mesh.r_front, Ls=tr.sleeper_spacing, k1=tr.k1, c1=tr.c1, k2=tr.k2, c2=tr.c2,
         k3=tr.k3 if ballasted else 0.0, c3=tr.c3 if ballasted else 0.0,
         kbs=tr.k_bs if ballasted else 0.0, cbs=tr.c_bs if ballasted else 0.0,
@@ -91,7 +95,7 @@ def pack(inst: Instance) -> tuple[np.void, np.void]:
         yr_far=inst.y_far[0], ys_far=inst.y_far[1], yb_far=inst.y_far[2],
         G=sc.contact.G, kH=sc.contact.k_H,
         amp=irr.amplitude if irr.kind == "sine" else 0.0,
-        lam=irr.wavelength if irr.kind == "sine" else 1.0, s_init=inst.s_init,
+        lam=irr.wavelength if irr.kind == "sine" else 1.0, s_init=inst.phase_origin(dt),
         EI=tr.rail.EI, kGA=tr.rail.kappa_GA, inv_h=1.0 / inst.mesh.h,
         cphi=1.0 / (1.0 + inst.bands.phi), lay_len=inst.mesh.layer_length,
         lay_rate=inst.mesh.layer_rate, lay_pow=inst.mesh.layer_power,
@@ -115,6 +119,25 @@ def pack(inst: Instance) -> tuple[np.void, np.void]:
     )
     ivalues["xi_p"], ivalues["xi_q"] = sleeper_phases(tr.sleeper_spacing, inst.mesh.h)
     return par, np.array(tuple(ivalues[k] for k in IPARAM_DTYPE.names), IPARAM_DTYPE)
+
+
+def _factors(padded: list[Instance], g_active: int, Bp: int, dt: float):
+    """effective_factors at step ``dt`` of the active groups' lanes, repeated into the idle
+    groups (their lanes are never advanced)."""
+    LU, Z, S = effective_factors(padded[: g_active * LANES], dt)
+    return tuple(np.concatenate([m, np.repeat(m[-1:], Bp - len(m), axis=0)]) for m in (LU, Z, S))
+
+
+def _chunks(n_max: int, chunk: int, n_c: int):
+    """(n0, n1) ranges of at most ``chunk`` steps covering 0..n_max, one starting at n_c
+    (0 < n_c < n_max: a change of step there)."""
+    n0 = 0
+    while n0 < n_max:
+        n1 = min(n0 + chunk, n_max)
+        if n0 < n_c < n1:
+            n1 = n_c
+        yield n0, n1
+        n0 = n1
 
 
 def _capacity(n: int, minimum: int) -> int:
@@ -186,10 +209,8 @@ def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
                       2 * (first.mesh.n_layer + 1) if first.mesh.n_layer else 0)
 
     eng.lic.from_numpy(b.local_inertia)
-    LU, Z, S = effective_factors(padded[: g_active * LANES])
-    LU = np.concatenate([LU, np.repeat(LU[-1:], Bp - len(LU), axis=0)])
-    Z = np.concatenate([Z, np.repeat(Z[-1:], Bp - len(Z), axis=0)])
-    S = np.concatenate([S, np.repeat(S[-1:], Bp - len(S), axis=0)])
+    sc0 = first.scenario
+    LU, Z, S = _factors(padded, g_active, Bp, sc0.run_in_dt)
     par = np.zeros(Bp, PARAM_DTYPE)
     ipar = np.zeros(Bp, IPARAM_DTYPE)
     u = np.zeros((Bp, n + 2 * HB))
@@ -228,8 +249,7 @@ def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
             zp[k, : len(inst.profile_coef)] = inst.profile_coef
         f_lim, d_lim, xlim[k] = divergence_bounds(inst)
         lim[k] = f_lim, d_lim
-    c = newmark_constants(first.dt, first.scenario.numerics.newmark_gamma,
-                          first.scenario.numerics.newmark_beta)
+    c = newmark_constants(sc0.run_in_dt, sc0.numerics.newmark_gamma, sc0.numerics.newmark_beta)
     eng.upload_rail(_lanes(LU, G), _lanes(Z, G), _lanes(u, G), _lanes(a, G),
                     _lanes(c["a0"] * u + c["a3"] * a, G), _lanes(c["a1"] * u + c["a5"] * a, G),
                     _lanes(F, G))
@@ -252,9 +272,21 @@ def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
         every = min(i.scenario.numerics.record_every for i in insts)
         chunk = min(chunk, FRAME_RING * frame_every * every)
     records = _Records(eng, insts, n_rows, frame_every if nfr else 0)
+    # a run-in's coarse part: its n_c steps (the same for the whole batch, structure_key),
+    # then steps of dt (their parameters, factors and the Newmark history terms of the
+    # state reached)
+    n_c = sc0.coarse_steps
     t_kernel = time.perf_counter()
-    for n0 in range(0, n_max, chunk):
-        n1 = min(n0 + chunk, n_max)
+    for n0, n1 in _chunks(n_max, chunk, n_c):
+        if n0 == n_c:
+            t_switch = time.perf_counter()
+            dt = sc0.numerics.dt
+            for k, inst in enumerate(padded):
+                par[k] = pack(inst, dt)[0]
+            LU, Z, S = _factors(padded, g_active, Bp, dt)
+            eng.set_step(np.ascontiguousarray(rfn.structured_to_unstructured(par)),
+                         _lanes(LU, G), _lanes(Z, G), S)
+            t_kernel += time.perf_counter() - t_switch  # setup, not kernel time
         eng.advance(n0, n1, g_active, task_stride(g_active, eng.threads))
         if nrec:
             records.take(n0, n1)
@@ -286,14 +318,15 @@ def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
         code = int(ip[k, IIDX["diverged"]])
         nvk = len(inst.scenario.voids)
         out.append(RunResult(
-            scenario=inst.scenario, t=rows * inst.dt, position=inst.position(rows), **series,
+            scenario=inst.scenario, t=inst.time(rows), position=inst.position(rows), **series,
             static_wheel_load=inst.vehicle.static_loads.copy(),
             max_contact_force=fmax[k].copy(), min_contact_force=fmin[k].copy(),
             max_rail_deflection=float(dmax[k]),
             max_void_sleeper_displacement=float(vmax[k]) if nvk else float("nan"),
             max_contact_force_near_voids=float(fwin[k]) if np.isfinite(fwin[k]) else float("nan"),
             diverged=bool(code),
-            diverged_reason=(describe(code, int(div_step[k]), float(div_value[k]), inst.dt)
+            diverged_reason=(describe(code, int(div_step[k]), float(div_value[k]),
+                                      float(inst.time(int(div_step[k]))))
                              if code else None),
             dt=inst.dt, n_steps=inst.n_total, wall_time_s=wall,
             frames=_frames(inst, rows, frame_every, *(f[k] for f in frames)) if frames else None,

@@ -513,12 +513,7 @@ class BatchEngine:
             self.div_value[b] = 0.0
             for r, c in ti.ndrange(self.nrec1, self.nch):
                 self.hist[b, r, c] = ti.math.nan
-        for g, k in ti.ndrange(self.G, self.npar):
-            for l in ti.static(range(LANES)):
-                self.parv[g, k][l] = par[g * LANES + l, k]
-        for g, j, k in ti.ndrange(self.G, self.nw, self.nw):
-            for l in ti.static(range(LANES)):
-                self.S[g, j, k][l] = S[g * LANES + l, j, k]
+        self.put_lanes(par, S)
         for g, r, k in ti.ndrange(self.G, self.nd, self.nd):
             for l in ti.static(range(LANES)):
                 self.Kv[g, r, k][l] = Kv[g * LANES + l, r, k]
@@ -551,6 +546,45 @@ class BatchEngine:
             self.mo0[g, i] = ti.Vector([0.0] * LANES)
             self.mo2[g, i] = ti.Vector([0.0] * LANES)
             self.mel[g, i] = ti.Vector([0] * LANES)
+
+    @ti.func
+    def put_lanes(self, par: ti.template(), S: ti.template()):
+        """The lane-vector copies of par (Bp, n_par) and S (Bp, nw, nw) (ndarrays)."""
+        for g, k in ti.ndrange(self.G, self.npar):
+            for l in ti.static(range(LANES)):
+                self.parv[g, k][l] = par[g * LANES + l, k]
+        for g, j, k in ti.ndrange(self.G, self.nw, self.nw):
+            for l in ti.static(range(LANES)):
+                self.S[g, j, k][l] = S[g * LANES + l, j, k]
+
+    @ti.kernel
+    def set_step(self, par: ti.types.ndarray(), LU: ti.types.ndarray(),
+                 Z: ti.types.ndarray(), S: ti.types.ndarray()):
+        """Change the time step between two advance calls: every instance's float
+        parameters par (Bp, n_par) (dt, the Newmark constants, s_init), LU (G, n, NB,
+        LANES), Z (G, nw, n, LANES) and S (Bp, nw, nw) at the new step, and the rail's
+        Newmark history terms w1, w2 of the state reached, with the new constants."""
+        for b in range(self.Bp):
+            for k in range(self.npar):
+                self.par[b, k] = par[b, k]
+        self.put_lanes(par, S)
+        for g, p in ti.ndrange(self.G, self.n):
+            for j in ti.static(range(NB)):
+                for l in ti.static(range(LANES)):
+                    self.LU[j][g, p][l] = LU[g, p, j, l]
+            for k in ti.static(range(self.nw)):
+                for l in ti.static(range(LANES)):
+                    self.Z[k][g, p][l] = Z[g, k, p, l]
+        for g, p in ti.ndrange(self.G, self.n + 2 * HB):
+            for l in ti.static(range(LANES)):
+                b = g * LANES + l
+                un = self.u[g, p][l]
+                vn = self.v[g, p][l]
+                an = self.a[g, p][l]
+                self.w1[g, p][l] = (par[b, PIDX["a0"]] * un + par[b, PIDX["a2"]] * vn
+                                    + par[b, PIDX["a3"]] * an)
+                self.w2[g, p][l] = (par[b, PIDX["a1"]] * un + par[b, PIDX["a4"]] * vn
+                                    + par[b, PIDX["a5"]] * an)
 
     @ti.kernel
     def upload_profiles(self, zp: ti.types.ndarray()):
