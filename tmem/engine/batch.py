@@ -9,6 +9,7 @@ decodes the history into :class:`~tmem.results.RunResult` by the channel table.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from fractions import Fraction
@@ -61,6 +62,7 @@ def n_recorded_rows(inst: Instance, record: bool = True) -> int:
     return (inst.n_total - inst.rec_start) // inst.scenario.numerics.record_every + 1
 
 
+@functools.lru_cache(maxsize=256)
 def sleeper_phases(spacing: float, h: float) -> tuple[int, int]:
     """(p, q) with spacing = p / q elements of length h and q <= MAX_PHASES, the fraction in
     lowest terms; (0, 0) if there is none (to round-off). Sleeper i = q m + r then lies at
@@ -126,6 +128,17 @@ def _factors(padded: list[Instance], g_active: int, Bp: int, dt: float):
     groups (their lanes are never advanced)."""
     LU, Z, S = effective_factors(padded[: g_active * LANES], dt)
     return tuple(np.concatenate([m, np.repeat(m[-1:], Bp - len(m), axis=0)]) for m in (LU, Z, S))
+
+
+def _restep(par: np.ndarray, padded: list[Instance], dt: float) -> None:
+    """The parameters that the step sets (dt, the Newmark constants, s_init: pack), in
+    place, for the steps of ``dt`` after a coarse part."""
+    num = padded[0].scenario.numerics
+    c = newmark_constants(dt, num.newmark_gamma, num.newmark_beta)
+    par["dt"] = dt
+    for k, v in c.items():
+        par[k] = v
+    par["s_init"] = [inst.phase_origin(dt) for inst in padded]
 
 
 def _chunks(n_max: int, chunk: int, n_c: int):
@@ -281,8 +294,7 @@ def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
         if n0 == n_c:
             t_switch = time.perf_counter()
             dt = sc0.numerics.dt
-            for k, inst in enumerate(padded):
-                par[k] = pack(inst, dt)[0]
+            _restep(par, padded, dt)
             LU, Z, S = _factors(padded, g_active, Bp, dt)
             eng.set_step(np.ascontiguousarray(rfn.structured_to_unstructured(par)),
                          _lanes(LU, G), _lanes(Z, G), S)
