@@ -63,7 +63,8 @@ class Instance:
         return self.scenario.numerics.dt
 
     def time(self, step: np.ndarray | int) -> np.ndarray | float:
-        """[s] after ``step`` steps: the run-in's steps of run_in_dt, then steps of dt."""
+        """[s] after ``step`` steps: the steps of the run-in's coarse part (run_in_dt), then
+        steps of dt."""
         sc = self.scenario
         step = np.asarray(step)
         if not sc.coarse_run_in:

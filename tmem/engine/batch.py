@@ -291,7 +291,7 @@ def run_group(insts: list[Instance], progress=None, chunk_steps: int = 4096,
     n_c = sc0.coarse_steps
     t_kernel = time.perf_counter()
     for n0, n1 in _chunks(n_max, chunk, n_c):
-        if n0 == n_c:
+        if n_c and n0 == n_c:
             t_switch = time.perf_counter()
             dt = sc0.numerics.dt
             _restep(par, padded, dt)
