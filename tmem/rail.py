@@ -81,6 +81,7 @@ track's from 100 Hz to 5 kHz, and a pulse loses more than 99 % of its energy to 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -334,6 +335,7 @@ def element_matrices(rail: Rail, h: float) -> ElementMatrices:
     )
 
 
+@functools.lru_cache(maxsize=64)
 def apparent_mass(rail: Rail, h: float, n_elem: int = 24, points: int = 11) -> float:
     """[kg] the smallest mass that a point force on the rail meets at once: min over the
     points of an element of 1 / (Ny^T M^-1 Ny), M the consistent mass of a uniform mesh of

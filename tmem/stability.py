@@ -23,6 +23,7 @@ Two guards against a diverged solution being reported as a result:
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -88,6 +89,7 @@ def _explicit_limit(mass: float, stiffness: float, damping: float) -> float:
     return 2.0 / w * (math.sqrt(1.0 + z * z) - z)
 
 
+@functools.lru_cache(maxsize=1024)
 def _pad_on_rail_limit(mass: float, stiffness: float, damping: float, gamma: float,
                        beta: float) -> float:
     """Largest stable step [s] of the rail's implicit Newmark step (gamma, beta) under a pad
@@ -107,12 +109,17 @@ def _pad_on_rail_limit(mass: float, stiffness: float, damping: float, gamma: flo
 
     if mass <= 0.0 or (stiffness <= 0.0 and damping <= 0.0):
         return math.inf
-    lo, hi = 1e-9, 1e-9  # the first unstable step on a grid of ratio 1.25, then bisection
+    # a bracket around central differences' limit (the scheme's is about half of it), then
+    # bisection to 1e-6 relative
+    guess = _explicit_limit(mass, stiffness, damping)
+    lo, hi = 0.25 * guess, 2.0 * guess
+    while radius(lo) > 1.0 + 1e-12:
+        lo, hi = 0.25 * lo, lo
     while radius(hi) <= 1.0 + 1e-12:
-        lo, hi = hi, hi * 1.25
+        lo, hi = hi, 4.0 * hi
         if hi > 1.0:
             return math.inf
-    for _ in range(40):
+    while hi > lo * (1.0 + 1e-6):
         mid = math.sqrt(lo * hi)
         lo, hi = (mid, hi) if radius(mid) <= 1.0 + 1e-12 else (lo, mid)
     return lo
