@@ -516,6 +516,8 @@ _SUBSYSTEM_KEYS = {
     "wheel on suspension and Hertz contact": ("vehicle.wheelset_mass_kg",
                                               "contact.hertz_constant_m_N23"),
     "vehicle body on its suspension": ("vehicle.bogie_mass_kg", "vehicle.car_mass_kg"),
+    "rail under a pad": ("numerics.element_length_m", "track.pad_damping_Ns_m",
+                         "track.pad_stiffness_N_m", "track.rail.mass_per_length_kg_m"),
 }
 
 
