@@ -462,14 +462,7 @@ class BatchEngine:
             self.v[g, p] = ti.Vector([0.0] * LANES)
             self.R[g, p] = ti.Vector([0.0] * LANES)
             self.y[g, p] = ti.Vector([0.0] * LANES)
-        for g, p in ti.ndrange(self.G, self.n):
-            for j in ti.static(range(NB)):
-                for l in ti.static(range(LANES)):
-                    self.LU[j][g, p][l] = LU[g, p, j, l]
-        for g, p in ti.ndrange(self.G, self.n):
-            for k in ti.static(range(self.nw)):
-                for l in ti.static(range(LANES)):
-                    self.Z[k][g, p][l] = Z[g, k, p, l]
+        self.put_factors(LU, Z)
         for g, k in ti.ndrange(self.G, self.nw):
             for l in ti.static(range(LANES)):
                 self.Fv[g, k][l] = Fv[g, k, l]
@@ -557,6 +550,18 @@ class BatchEngine:
             for l in ti.static(range(LANES)):
                 self.S[g, j, k][l] = S[g * LANES + l, j, k]
 
+    @ti.func
+    def put_factors(self, LU: ti.template(), Z: ti.template()):
+        """The rail's factors LU (G, n, NB, LANES) and unit-force responses Z (G, nw, n,
+        LANES) (ndarrays) into their lane fields."""
+        for g, p in ti.ndrange(self.G, self.n):
+            for j in ti.static(range(NB)):
+                for l in ti.static(range(LANES)):
+                    self.LU[j][g, p][l] = LU[g, p, j, l]
+            for k in ti.static(range(self.nw)):
+                for l in ti.static(range(LANES)):
+                    self.Z[k][g, p][l] = Z[g, k, p, l]
+
     @ti.kernel
     def set_step(self, par: ti.types.ndarray(), LU: ti.types.ndarray(),
                  Z: ti.types.ndarray(), S: ti.types.ndarray()):
@@ -568,13 +573,7 @@ class BatchEngine:
             for k in range(self.npar):
                 self.par[b, k] = par[b, k]
         self.put_lanes(par, S)
-        for g, p in ti.ndrange(self.G, self.n):
-            for j in ti.static(range(NB)):
-                for l in ti.static(range(LANES)):
-                    self.LU[j][g, p][l] = LU[g, p, j, l]
-            for k in ti.static(range(self.nw)):
-                for l in ti.static(range(LANES)):
-                    self.Z[k][g, p][l] = Z[g, k, p, l]
+        self.put_factors(LU, Z)
         for g, p in ti.ndrange(self.G, self.n + 2 * HB):
             for l in ti.static(range(LANES)):
                 b = g * LANES + l
