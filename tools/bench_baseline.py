@@ -747,12 +747,12 @@ def op_count(n_dof: int, n_sleepers: float, n_wheels: int, n_dof_vehicle: int,
 
     Terms (per instance-step):
 
-    * rail_init  R = sw grav:                                  n
-    * rail_rhs   7 band entries x (M w1, G w2: 2 mul + 2 add), the G sum scaled by gyro
-      once (2): 30 n; Winkler W w2 (7 x 2) scaled by cf (2): + 16 n; absorbing rows A w2
-      (2 flops x 7) on 2 L rows: 28 L; gyro: 1
-    * rail_forward  acc - LU2 y1 - LU1 y2 - LU0 y3:            6 n
-    * rail_backward (y - LU4 x1 - LU5 x2 - LU6 x3) LU3:         7 n
+    * rail_rhs   the load sw grav + R (R: the pads' loads) 2, 7 band entries x (M w1, G w2:
+      2 mul + 2 add), the G sum scaled by gyro once (2): 32 n; Winkler W w2 (7 x 2) scaled
+      by cf (2): + 16 n; absorbing rows A w2 (2 flops x 7) on 2 L rows: 28 L; gyro: 1
+    * rail_forward  acc - LU0 y3 - LU1 y2 - LU2 y1:            6 n
+    * rail_backward y LU3 - LU6 x3 - LU5 x2 - LU4 x1 (LU4..6 stored divided by the
+      diagonal, so that x1, the row before, enters through one multiply-add):  7 n
     * rail_update   u* + Z F (2 w), an (6), vn (4), usum (1), w1 (5), w2 (5): (21 + 2 w) n
     * sleeper_predict  dt^2/2 2, s(n+1) 3, segment 6; per sleeper: vs* 2, ys 4, yb 4, z 4,
       snap 1, xi (twice) 2, shape_y, the rail's predicted state at the 4 element DOFs
@@ -783,9 +783,9 @@ def op_count(n_dof: int, n_sleepers: float, n_wheels: int, n_dof_vehicle: int,
     8 B per instance; the shared band matrices and rail vectors (Mb, Gb, Wb, Ab, grav, fixed:
     read once per group-step) count 1/4 per instance:
 
-    * rail_init  grav 2 + R 8:                                  10 n
-    * rail_rhs   R 8, Mb 14, Gb 14, w1 8, w2 8, fixed 1, LU[0..2] 24, y 8: 85 n; Winkler Wb
-      + 14 n; Ab on the layer rows 14 x 2 L
+    * rail_rhs   grav 2, R 8 + 8 (read, then set to 0 for the next step's pads), Mb 14,
+      Gb 14, w1 8, w2 8 (rows p .. p + 5 ride along in registers: one load a row), fixed
+      1, LU[0..2] 24, y 8: 95 n; Winkler Wb + 14 n; Ab on the layer rows 14 x 2 L
     * rail_backward  y 8 + 8, LU[3..6] 32:                       48 n
     * rail_update  y 8, Z 8 w, u v a 24, u v a w1 w2 40:        (72 + 8 w) n
     * sleeper_predict  per sleeper: ys yb vs as vb ab 48, ys yb P 24, u v a at 4 DOFs 96,
@@ -818,9 +818,8 @@ def op_count(n_dof: int, n_sleepers: float, n_wheels: int, n_dof_vehicle: int,
         t[name] = dict(flops=float(flops), invariant=float(invariant), other=float(other),
                        transcendental=float(trans), bytes=float(bytes_))
 
-    term("rail_init", n, 10 * n)
-    term("rail_rhs", 30 * n + (16 * n if winkler else 0) + 28 * L + 1,
-         85 * n + (14 * n if winkler else 0) + 14 * 2 * L)
+    term("rail_rhs", 32 * n + (16 * n if winkler else 0) + 28 * L + 1,
+         95 * n + (14 * n if winkler else 0) + 14 * 2 * L)
     term("rail_forward", 6 * n, 0)  # its bytes are in rail_rhs (fused loop)
     term("rail_backward", 7 * n, 48 * n)
     term("rail_update", (21 + 2 * w) * n, (72 + 8 * w) * n, other=2 * n)

@@ -553,11 +553,17 @@ class BatchEngine:
     @ti.func
     def put_factors(self, LU: ti.template(), Z: ti.template()):
         """The rail's factors LU (G, n, NB, LANES) and unit-force responses Z (G, nw, n,
-        LANES) (ndarrays) into their lane fields."""
+        LANES) (ndarrays) into their lane fields. LU's entry 3 of a row is the inverse of
+        U's diagonal (tmem.rail.band_lu); the row's entries 4..6 of U are stored multiplied
+        by it, so that the back substitution takes the row after through one multiply-add
+        (its chain from row to row is what limits it)."""
         for g, p in ti.ndrange(self.G, self.n):
             for j in ti.static(range(NB)):
                 for l in ti.static(range(LANES)):
-                    self.LU[j][g, p][l] = LU[g, p, j, l]
+                    if ti.static(j > HB):
+                        self.LU[j][g, p][l] = LU[g, p, j, l] * LU[g, p, HB, l]
+                    else:
+                        self.LU[j][g, p][l] = LU[g, p, j, l]
             for k in ti.static(range(self.nw)):
                 for l in ti.static(range(LANES)):
                     self.Z[k][g, p][l] = Z[g, k, p, l]
@@ -1304,8 +1310,6 @@ class BatchEngine:
         cfv = self.lane_vector(g, "cf")
         nr = self.n
         self.group_segment(g, n)
-        for p in range(nr):
-            self.R[g, p + HB] = swv * self.grav[p]
         for l in range(LANES):
             if self.ipar[b0 + l, IIDX["diverged"]] == 0:
                 self.lane_predict(g, l, n)
@@ -1316,24 +1320,38 @@ class BatchEngine:
         y2 = ti.Vector([0.0] * LANES)
         y3 = ti.Vector([0.0] * LANES)
         gyro = -2.0 * Vv
+        # the history rows p .. p + 5 of w1 and w2 that row p + 1 reads again ride along in
+        # registers (a window moved on by one row a row): one load of each a row, not seven
+        ti.static_assert(NB == 7)
+        h0, h1, h2 = self.w1[g, 0], self.w1[g, 1], self.w1[g, 2]
+        h3, h4, h5 = self.w1[g, 3], self.w1[g, 4], self.w1[g, 5]
+        k0, k1, k2 = self.w2[g, 0], self.w2[g, 1], self.w2[g, 2]
+        k3, k4, k5 = self.w2[g, 3], self.w2[g, 4], self.w2[g, 5]
         for p in range(nr):
+            h6 = self.w1[g, p + 6]
+            k6 = self.w2[g, p + 6]
             # the convective (and Winkler) bands are shared and scaled per lane: their sums
             # are taken first and scaled once (two independent chains)
-            acc = self.R[g, p + HB]
-            accg = ti.Vector([0.0] * LANES)
-            accw = ti.Vector([0.0] * LANES)
-            for j in ti.static(range(NB)):
-                acc += self.Mb[j][p] * self.w1[g, p + j]
-                accg += self.Gb[j][p] * self.w2[g, p + j]
-                if ti.static(self.winkler):
-                    accw += self.Wb[j][p] * self.w2[g, p + j]
+            # R holds the pads' loads of this step (scattered by group_predict onto zeros)
+            acc = (swv * self.grav[p] + self.R[g, p + HB] + self.Mb[0][p] * h0 + self.Mb[1][p] * h1
+                   + self.Mb[2][p] * h2 + self.Mb[3][p] * h3 + self.Mb[4][p] * h4
+                   + self.Mb[5][p] * h5 + self.Mb[6][p] * h6)
+            accg = (self.Gb[0][p] * k0 + self.Gb[1][p] * k1 + self.Gb[2][p] * k2
+                    + self.Gb[3][p] * k3 + self.Gb[4][p] * k4 + self.Gb[5][p] * k5
+                    + self.Gb[6][p] * k6)
             acc += gyro * accg
             if ti.static(self.winkler):
-                acc += cfv * accw
+                acc += cfv * (self.Wb[0][p] * k0 + self.Wb[1][p] * k1 + self.Wb[2][p] * k2
+                              + self.Wb[3][p] * k3 + self.Wb[4][p] * k4 + self.Wb[5][p] * k5
+                              + self.Wb[6][p] * k6)
             if ti.static(self.layer):
                 if p < self.lay_rows[None] or p >= nr - self.lay_rows[None]:
-                    for j in ti.static(range(NB)):
-                        acc += self.Ab[j][p] * self.w2[g, p + j]
+                    acc += (self.Ab[0][p] * k0 + self.Ab[1][p] * k1 + self.Ab[2][p] * k2
+                            + self.Ab[3][p] * k3 + self.Ab[4][p] * k4 + self.Ab[5][p] * k5
+                            + self.Ab[6][p] * k6)
+            self.R[g, p + HB] = ti.Vector([0.0] * LANES)
+            h0, h1, h2, h3, h4, h5 = h1, h2, h3, h4, h5, h6
+            k0, k1, k2, k3, k4, k5 = k1, k2, k3, k4, k5, k6
             if self.fixed[p] != 0:
                 acc = ti.Vector([0.0] * LANES)
             yy = acc - self.LU[2][g, p] * y1 - self.LU[1][g, p] * y2 - self.LU[0][g, p] * y3
@@ -1346,8 +1364,9 @@ class BatchEngine:
         x3 = ti.Vector([0.0] * LANES)
         for pp in range(nr):
             p = nr - 1 - pp
-            xx = (self.y[g, p + HB] - self.LU[4][g, p] * x1 - self.LU[5][g, p] * x2
-                  - self.LU[6][g, p] * x3) * self.LU[3][g, p]
+            # x = (y - U x) / U_pp with U's off-diagonal entries already divided (put_factors)
+            xx = (self.y[g, p + HB] * self.LU[3][g, p] - self.LU[6][g, p] * x3
+                  - self.LU[5][g, p] * x2) - self.LU[4][g, p] * x1
             self.y[g, p + HB] = xx
             x3 = x2
             x2 = x1
