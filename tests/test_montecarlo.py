@@ -514,3 +514,18 @@ def test_batches_without_voids_merge_with_the_others(tmp_path):
     assert table.schema.field("void_sleepers").type == pa.list_(pa.int64())
     assert table.schema.field("void_gaps_m").type == pa.list_(pa.float64())
     assert table.schema.field("void_losses").type == pa.list_(pa.float64())
+
+
+def test_table_draws_are_those_of_numpy_choice():
+    """A table distribution's draw is rng.choice(len(values), p=weights)'s, the same index
+    from the same random numbers (so the samples' inputs do not depend on how it is drawn),
+    zero weights included."""
+    from tmem.ensemble import Distribution
+
+    for weights in [(0.5, 0.3, 0.2), (0.0, 0.25, 0.0, 0.75), (1.0,)]:
+        d = Distribution("table", values=tuple(range(len(weights))), weights=weights)
+        for seed in range(200):
+            r1, r2 = np.random.default_rng(seed), np.random.default_rng(seed)
+            for _ in range(5):
+                assert d.draw(r1) == int(r2.choice(len(weights), p=np.asarray(weights)))
+            assert r1.random() == r2.random()

@@ -76,6 +76,25 @@ def test_band_lu_solves_the_newmark_matrix():
                                atol=1e-9 * np.abs(sol).max())
 
 
+def test_effective_matrix_is_stiffness_plus_mass_and_damping():
+    """RailBands.effective (the batch's stack, in powers of the speed) is K(V) + a0 M +
+    a1 C(V) to round-off: scalars, a stack of speeds with shared constants, and per-instance
+    Winkler coefficients and constants, on a mesh with absorbing layers."""
+    mesh = rl.make_mesh(0.25, np.array([0.0, 2.5, 18.0, 20.5]), 3, 3, 6.0, 15000.0)
+    b = rl.rail_bands(RAIL, mesh)
+    assert np.abs(b.A).max() > 0 and np.abs(b.Ad).max() > 0
+    a0, a1 = 1.0 / (0.25 * 4e-5**2), 2.0 / 4e-5
+    col = lambda xs: np.array(xs, dtype=float)[:, None, None]  # noqa: E731
+    V = col([60.0, 80.0, 97.0])
+    cases = [(88.9, a0, a1, 0.0, 0.0), (V, a0, a1, 0.0, 0.0),
+             (V, col([a0, 2 * a0, 3 * a0]), col([a1, 2 * a1, 3 * a1]),
+              col([1e7, 2e7, 0.0]), col([1e4, 0.0, 3e4]))]
+    for speed, c0, c1, kf, cf in cases:
+        ref = b.stiffness(speed, kf, cf) + c0 * b.M + c1 * b.damping(speed, cf)
+        np.testing.assert_allclose(b.effective(speed, c0, c1, kf, cf), ref, rtol=0,
+                                   atol=1e-14 * np.abs(ref).max())
+
+
 @pytest.mark.parametrize("h", [0.05, 0.25, 0.6])
 def test_in_element_compliance_slope_is_the_derivative_of_the_compliance(h):
     """The analytic dg/dr equals central differences of g(xi); at the nodes it tends to

@@ -34,11 +34,13 @@ unit of work and of checkpointing) is the sample ids ``[k B, (k + 1) B)``.
 
 from __future__ import annotations
 
+import bisect
 import copy
 import hashlib
 import json
 import math
 import dataclasses
+import functools
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -84,8 +86,15 @@ class Distribution:
         if self.kind == "lognormal":
             return float(self.median * math.exp(self.sigma * rng.standard_normal()))
         if self.kind == "table":
-            return self.values[int(rng.choice(len(self.values), p=np.asarray(self.weights)))]
+            # what rng.choice(len(values), p=weights) does (the same draw and index), at a
+            # tenth of its cost: one uniform number against the normalised cumulative weights
+            return self.values[bisect.bisect_right(self._cdf, rng.random())]
         return float(rng.poisson(self.mean))
+
+    @functools.cached_property
+    def _cdf(self) -> list[float]:
+        cdf = np.cumsum(np.asarray(self.weights, dtype=float))
+        return list(cdf / cdf[-1])
 
 
 @dataclass(frozen=True)

@@ -221,8 +221,7 @@ def _running_start(inst: Instance, static_x: np.ndarray) -> None:
     wheels_static = static_x[nq:]  # its upper part is static_upper of these
     z_at = inst.roughness
     if nq:
-        t = veh.run_up_times()
-        x = s0 + V * t[:, None] - off[None, :]  # the wheels' track positions, (N + 1, nw)
+        t = veh.run_up_times()  # the wheels' track positions are s0 + V t - off, (N + 1, nw)
         if inst.profile is not None:  # the run's grid covers the run only: the run-up's own
             from .irregularity import profile_grid
 
@@ -230,14 +229,14 @@ def _running_start(inst: Instance, static_x: np.ndarray) -> None:
                                       s0 + V * t[0] - float(np.max(off)) - 1.0,
                                       s0 - float(np.min(off)) + 1.0)
             # the grid values linearly interpolated (1/32 of the shortest wavelength apart:
-            # it moves the upper DOFs' rates by ~1e-3 of themselves, against the spline)
-            t_grid = (x.ravel() - x0) / dx
+            # it moves the upper DOFs' rates by ~1e-3 of themselves, against the spline), at
+            # the positions' grid coordinates (x - x0) / dx
+            t_grid = (V / dx) * t[:, None] + ((s0 - x0) / dx - off / dx)[None, :]
             i = np.minimum(t_grid.astype(np.int64), len(zg) - 2)
             zi = zg[i]
             w = zi + (t_grid - i) * (zg[i + 1] - zi)
         else:
-            w = z_at(x.ravel())
-        w = w.reshape(x.shape)
+            w = z_at(s0 + V * t[:, None] - off[None, :])
         q, qd = veh.running_upper(w)
         q = static_x[:nq] + q
     else:
@@ -432,12 +431,14 @@ def effective_factors(insts: list[Instance], dt: float | None = None
                             i.scenario.numerics.newmark_gamma,
                             i.scenario.numerics.newmark_beta) for i in insts]
     if all(i.bands is first.bands for i in insts):  # one rail: the stack at once
-        col = lambda xs: np.array(xs, dtype=float)[:, None, None]  # noqa: E731
+        # per-instance coefficients as (B, 1, 1) columns, or scalars where the stack shares
+        # them (the step's constants of a batch, a track without a Winkler foundation)
+        col = lambda xs: (float(xs[0]) if len(set(xs)) == 1  # noqa: E731
+                          else np.array(xs, dtype=float)[:, None, None])
         kf, cf = (col(v) for v in zip(*(_winkler(i) for i in insts)))
-        V = col([i.speed for i in insts])
-        b = first.bands
-        keff = (b.stiffness(V, kf, cf) + col([c["a0"] for c in cs]) * b.M
-                + col([c["a1"] for c in cs]) * b.damping(V, cf))
+        V = np.array([i.speed for i in insts], dtype=float)[:, None, None]
+        keff = first.bands.effective(V, col([c["a0"] for c in cs]), col([c["a1"] for c in cs]),
+                                     kf, cf)
     else:
         keff = []
         for inst, c in zip(insts, cs):

@@ -135,8 +135,9 @@ def profile_cell(x, x0: float, inv_dx: float, n: int):
     inside the grid) and position f in [0, 1] of track position x [m] on the grid
     x0 + k / inv_dx, k = 0..n-1; beyond the grid, f clamps to the end of the end cell."""
     t = (np.asarray(x, dtype=float) - x0) * inv_dx
-    i = np.clip(np.floor(t).astype(np.int64), 1, n - 3)
-    return i, np.clip(t - i, 0.0, 1.0)
+    # np.minimum / np.maximum: np.clip's values at a third of its cost on a few points
+    i = np.minimum(np.maximum(np.floor(t).astype(np.int64), 1), n - 3)
+    return i, np.minimum(np.maximum(t - i, 0.0), 1.0)
 
 
 def profile_value(x, x0: float, inv_dx: float, c: np.ndarray):

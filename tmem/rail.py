@@ -571,6 +571,14 @@ class RailBands:
         return (self.K - speed * speed * self.Kc + k_f * self.W - c_f * speed * self.Wd
                 - speed * self.Ad)
 
+    def effective(self, speed, a0, a1, k_f=0.0, c_f=0.0) -> np.ndarray:
+        """K(V) + a0 M + a1 C(V), the Newmark effective matrix (before the fixed DOFs), in
+        powers of the speed: (K + a0 M + a1 A + (k_f + a1 c_f) W) - V (V Kc + Ad + c_f Wd +
+        2 a1 G). Arguments as for :meth:`stiffness`; with scalar a0, a1, k_f, c_f and speeds
+        (B, 1, 1) a stack takes two passes over (B, n, 7), not one per term."""
+        const = self.K + a0 * self.M + a1 * self.A + (k_f + a1 * c_f) * self.W
+        return const - speed * (speed * self.Kc + (self.Ad + c_f * self.Wd + 2.0 * a1 * self.G))
+
 
 def rail_bands(rail: Rail, mesh: RailMesh) -> RailBands:
     em = element_matrices(rail, mesh.h)

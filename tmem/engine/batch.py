@@ -127,6 +127,8 @@ def _factors(padded: list[Instance], g_active: int, Bp: int, dt: float):
     """effective_factors at step ``dt`` of the active groups' lanes, repeated into the idle
     groups (their lanes are never advanced)."""
     LU, Z, S = effective_factors(padded[: g_active * LANES], dt)
+    if Bp == len(LU):
+        return LU, Z, S
     return tuple(np.concatenate([m, np.repeat(m[-1:], Bp - len(m), axis=0)]) for m in (LU, Z, S))
 
 
