@@ -440,7 +440,8 @@ BAD = [
 @pytest.mark.parametrize("override, key, message", BAD, ids=[b[1] + ":" + b[2] for b in BAD])
 def test_bad_distribution_exits_2_and_writes_nothing(tmp_path, override, key, message):
     """An invalid [montecarlo] value exits 2 before any simulation, names --set, the key
-    and the reason on stderr, prints nothing on stdout and creates no --out directory."""
+    and the reason on stderr, prints nothing on stdout and creates no --out directory (nor
+    a progress bar: it shows with the run's first progress)."""
     out = tmp_path / "out"
     result = _mc(*ENSEMBLE, "--out", out, "--set", override)
     assert result.exit_code == 2, result.output
@@ -448,6 +449,7 @@ def test_bad_distribution_exits_2_and_writes_nothing(tmp_path, override, key, me
     assert message in result.stderr
     assert result.stdout == ""
     assert not out.exists()
+    assert "0/?" not in result.stderr and "\u2501" not in result.stderr
 
 
 def test_bad_key_in_file_names_file_and_line(tmp_path):

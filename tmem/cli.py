@@ -505,9 +505,30 @@ def _exclusive(resume: bool, overwrite: bool, scheduler, local_workers) -> None:
         raise _fail("--resume and --overwrite exclude each other")
 
 
+class _LazyProgress:
+    """A rich Progress used as a context manager that shows itself at its first update: a
+    command refused before its run starts (a validation error) prints no empty bar."""
+
+    def __init__(self, prog):
+        self.prog, self.started = prog, False
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        if self.started:
+            self.prog.stop()
+        return False
+
+    def show(self) -> None:
+        if not self.started:
+            self.started = True
+            self.prog.start()
+
+
 def _progress_bar(what: str = "samples"):
     """A rich progress bar on stderr: ``what`` done, per second, ETA (the total comes with
-    the first update)."""
+    the first update, and the bar with it)."""
     from rich.console import Console
     from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
                                TimeElapsedColumn, TimeRemainingColumn)
@@ -516,9 +537,11 @@ def _progress_bar(what: str = "samples"):
                     TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TextColumn("ETA"),
                     TimeRemainingColumn(), console=Console(stderr=True), transient=False)
     task = prog.add_task("montecarlo", total=None, rate="")
+    bar = _LazyProgress(prog)
     t0 = [None, 0]
 
     def update(done: int, total_: int) -> None:
+        bar.show()
         now = time.perf_counter()
         if t0[0] is None:
             t0[0], t0[1] = now, done
@@ -526,7 +549,7 @@ def _progress_bar(what: str = "samples"):
         prog.update(task, completed=done, total=total_,
                     rate=f"{rate:.1f} {what}/s" if rate else "")
 
-    return prog, update
+    return bar, update
 
 
 @_command()
@@ -626,11 +649,13 @@ def _steps_progress_bar():
                     TextColumn("{task.percentage:>3.0f} %"), TimeElapsedColumn(),
                     TextColumn("ETA"), TimeRemainingColumn(), console=Console(stderr=True))
     task = prog.add_task("sweep", total=None)
+    bar = _LazyProgress(prog)
 
     def update(done: int, total: int) -> None:
+        bar.show()
         prog.update(task, completed=done, total=total)
 
-    return prog, update
+    return bar, update
 
 
 def _print_sweep_table(rows) -> None:
