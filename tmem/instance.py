@@ -440,11 +440,8 @@ def effective_factors(insts: list[Instance], dt: float | None = None
         keff = first.bands.effective(V, col([c["a0"] for c in cs]), col([c["a1"] for c in cs]),
                                      kf, cf)
     else:
-        keff = []
-        for inst, c in zip(insts, cs):
-            C, K = rail_damping_stiffness(inst)
-            keff.append(K + c["a0"] * inst.bands.M + c["a1"] * C)
-        keff = np.stack(keff)
+        keff = np.stack([inst.bands.effective(inst.speed, c["a0"], c["a1"], *_winkler(inst))
+                         for inst, c in zip(insts, cs)])
     keff = rl.apply_fixed(keff, first.mesh.fixed_dofs)
     from .engine.kernels import band_lu_stack, band_solve_stack  # rl.band_lu, compiled
 

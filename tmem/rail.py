@@ -575,7 +575,8 @@ class RailBands:
         """K(V) + a0 M + a1 C(V), the Newmark effective matrix (before the fixed DOFs), in
         powers of the speed: (K + a0 M + a1 A + (k_f + a1 c_f) W) - V (V Kc + Ad + c_f Wd +
         2 a1 G). Arguments as for :meth:`stiffness`; with scalar a0, a1, k_f, c_f and speeds
-        (B, 1, 1) a stack takes two passes over (B, n, 7), not one per term."""
+        (B, 1, 1) a stack takes four passes over (B, n, 7), not the sixteen of the terms one
+        by one."""
         const = self.K + a0 * self.M + a1 * self.A + (k_f + a1 * c_f) * self.W
         return const - speed * (speed * self.Kc + (self.Ad + c_f * self.Wd + 2.0 * a1 * self.G))
 
