@@ -75,17 +75,25 @@ def sleeper_phases(spacing: float, h: float) -> tuple[int, int]:
     return p, q
 
 
+def step_parameters(inst: Instance, dt: float) -> dict:
+    """The parameters of an instance that depend on its time step ``dt``: dt, the Newmark
+    constants a0..a7 and s_init (the phase origin of the steps of dt)."""
+    num = inst.scenario.numerics
+    c = newmark_constants(dt, num.newmark_gamma, num.newmark_beta)
+    return dict(dt=dt, s_init=inst.phase_origin(dt),
+                **{k: c[k] for k in ("a0", "a1", "a2", "a3", "a4", "a5", "a6", "a7")})
+
+
 def pack(inst: Instance, dt: float | None = None) -> tuple[np.void, np.void]:
     """The kernel's parameters of one instance for its steps of ``dt`` (default: the
     run-in's): (float row of PARAM_DTYPE, integer row of IPARAM_DTYPE)."""
     sc, tr, num = inst.scenario, inst.scenario.track, inst.scenario.numerics
     dt = sc.run_in_dt if dt is None else dt
-    c = newmark_constants(dt, num.newmark_gamma, num.newmark_beta)
     sw = 1.0 if tr.self_weight else 0.0
     ballasted = tr.kind == "ballasted"
     irr = sc.irregularity
     values = dict(
-        dt=dt, V=inst.speed, h=inst.mesh.h, phi=inst.bands.phi, r_rear=inst.mesh.r_rear,
+        V=inst.speed, h=inst.mesh.h, phi=inst.bands.phi, r_rear=inst.mesh.r_rear,
         r_front=inst.mesh.r_front, Ls=tr.sleeper_spacing, k1=tr.k1, c1=tr.c1, k2=tr.k2, c2=tr.c2,
         k3=tr.k3 if ballasted else 0.0, c3=tr.c3 if ballasted else 0.0,
         kbs=tr.k_bs if ballasted else 0.0, cbs=tr.c_bs if ballasted else 0.0,
@@ -97,7 +105,7 @@ def pack(inst: Instance, dt: float | None = None) -> tuple[np.void, np.void]:
         yr_far=inst.y_far[0], ys_far=inst.y_far[1], yb_far=inst.y_far[2],
         G=sc.contact.G, kH=sc.contact.k_H,
         amp=irr.amplitude if irr.kind == "sine" else 0.0,
-        lam=irr.wavelength if irr.kind == "sine" else 1.0, s_init=inst.phase_origin(dt),
+        lam=irr.wavelength if irr.kind == "sine" else 1.0,
         EI=tr.rail.EI, kGA=tr.rail.kappa_GA, inv_h=1.0 / inst.mesh.h,
         cphi=1.0 / (1.0 + inst.bands.phi), lay_len=inst.mesh.layer_length,
         lay_rate=inst.mesh.layer_rate, lay_pow=inst.mesh.layer_power,
@@ -106,8 +114,7 @@ def pack(inst: Instance, dt: float | None = None) -> tuple[np.void, np.void]:
         win_lo=inst.window[0] if inst.window else 1.0, win_hi=inst.window[1] if inst.window else 0.0,
         li=1.0 if num.in_element_inertia else 0.0,
         li_len=inst.mesh.taper_length,
-        **{
-            k: c[k] for k in ("a0", "a1", "a2", "a3", "a4", "a5", "a6", "a7")},
+        **step_parameters(inst, dt),
     )
     contact = (CONTACT_PRESCRIBED if inst.vehicle.prescribed else
                CONTACT_HERTZ if sc.contact.kind == "hertz" else CONTACT_LINEAR)
@@ -133,14 +140,11 @@ def _factors(padded: list[Instance], g_active: int, Bp: int, dt: float):
 
 
 def _restep(par: np.ndarray, padded: list[Instance], dt: float) -> None:
-    """The parameters that the step sets (dt, the Newmark constants, s_init: pack), in
-    place, for the steps of ``dt`` after a coarse part."""
-    num = padded[0].scenario.numerics
-    c = newmark_constants(dt, num.newmark_gamma, num.newmark_beta)
-    par["dt"] = dt
-    for k, v in c.items():
-        par[k] = v
-    par["s_init"] = [inst.phase_origin(dt) for inst in padded]
+    """The parameters that the step sets (step_parameters), in place, for the steps of
+    ``dt`` after a coarse part."""
+    rows = [step_parameters(inst, dt) for inst in padded]
+    for k in rows[0]:
+        par[k] = [r[k] for r in rows]
 
 
 def _chunks(n_max: int, chunk: int, n_c: int):
