@@ -34,6 +34,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 from dt_choice import samples, with_numerics  # noqa: E402
 
 from tmem import simulate  # noqa: E402
+from tmem.instance import build_instance  # noqa: E402
 from tmem.stability import explicit_dt_limit  # noqa: E402
 
 QUANTILES = (50, 95, 99)
@@ -83,10 +84,8 @@ def main() -> None:
     cands = [tuple(float(v) for v in c.split(":")) for c in args.candidates]
     dt_r, h_r = args.reference
     ref, _, _ = run(with_numerics(scs, dt=dt_r, element_length=h_r), timed=False)
-    from tmem.instance import build_instance
-
-    static = np.array([float(np.max(build_instance(s).vehicle.static_loads)) for s in scs[:1]])
-    daf_ref = ref / static[0]
+    static = float(np.max(build_instance(scs[0]).vehicle.static_loads))  # [N], every sample's
+    daf_ref = ref / static
     num = scs[0].numerics
     print(f"{args.samples} samples of {args.scenario} (bundled: dt {num.dt:g} s, element "
           f"{num.element_length:g} m); reference dt {dt_r:g} s, element {h_r:g} m")
@@ -101,7 +100,7 @@ def main() -> None:
         sc_c, coarse = candidate(scs, dt, h)
         p, kernel_s, steps = run(sc_c)
         err = p / ref - 1
-        daf = p / static[0]
+        daf = p / static
         qerr = [np.percentile(daf, q) / np.percentile(daf_ref, q) - 1 for q in QUANTILES]
         counts = [int((daf > t).sum()) for t in args.thresholds]
         ms = 1e3 * kernel_s / len(scs)

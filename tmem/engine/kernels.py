@@ -69,10 +69,11 @@ from .layout import (  # noqa: E402
 
 _initialised: dict = {}
 
-
-WRAPPER_SETTINGS = ("width", "initial_indent", "subsequent_indent", "expand_tabs", "tabsize",
-                    "replace_whitespace", "fix_sentence_endings", "break_long_words",
-                    "drop_whitespace", "break_on_hyphens", "max_lines", "placeholder")
+CACHE_BYTES = 1 << 30  # the cap on Taichi's offline cache of compiled kernels [bytes]
+# what a TextWrapper's result depends on besides the text
+_WRAPPER_SETTINGS = ("width", "initial_indent", "subsequent_indent", "expand_tabs", "tabsize",
+                     "replace_whitespace", "fix_sentence_endings", "break_long_words",
+                     "drop_whitespace", "break_on_hyphens", "max_lines", "placeholder")
 
 
 def _memoise_source_wrapping() -> None:
@@ -82,7 +83,7 @@ def _memoise_source_wrapping() -> None:
     with a marker under the node), wrapping the same source lines again and again: about
     21 000 notes a run, 0.5 s of the front end's 1.1 s. The wrapped lines are memoised by
     their text here: the same strings that Taichi 1.7.4 computes (its error messages are
-    unchanged), 0.35 s less a run."""
+    unchanged), about 0.3 s less a run. The memo holds a few thousand lines."""
     from taichi.lang.ast import ast_transformer_utils as au
 
     base = getattr(au, "TextWrapper", None)
@@ -94,7 +95,7 @@ def _memoise_source_wrapping() -> None:
         memoised = True
 
         def wrap(self, text):
-            key = (text, *(getattr(self, k) for k in WRAPPER_SETTINGS))
+            key = (text, *(getattr(self, k) for k in _WRAPPER_SETTINGS))
             lines = memo.get(key)
             if lines is None:
                 lines = memo[key] = tuple(base.wrap(self, text))
@@ -104,7 +105,6 @@ def _memoise_source_wrapping() -> None:
 
 
 _memoise_source_wrapping()
-CACHE_BYTES = 1 << 30  # the cap on Taichi's offline cache of compiled kernels [bytes]
 
 
 def init(threads: int | None = None, debug: bool | None = None) -> None:
