@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
-from dt_choice import samples, with_numerics  # noqa: E402
+from dt_choice import peaks, samples, with_numerics  # noqa: E402
 
 from tmem import simulate  # noqa: E402
 from tmem.instance import build_instance  # noqa: E402
@@ -57,12 +57,11 @@ def run(scs: list, timed: bool = True) -> tuple[np.ndarray, float, int]:
     """(largest contact force of each sample [N], kernel seconds, instance-steps); timed:
     the batch runs twice and the second run is timed (the first compiles its shape or
     loads it from the cache)."""
-    res = simulate.run_batch(scs, record=False)
     if timed:
-        res = simulate.run_batch(scs, record=False)
+        peaks(scs)
+    p = peaks(scs)[:, 0]
     tm = simulate.timing
-    return (np.array([r.max_contact_force.max() for r in res]), tm["kernel_s"],
-            tm["instance_steps"])
+    return p, tm["kernel_s"], tm["instance_steps"]
 
 
 def main() -> None:
